@@ -1,0 +1,74 @@
+# cdpr_ros: `make demo` runs the simulated robot graph, `make test` runs the tests.
+# Both create/update .venv/ (ros-jazzy-* wheels from PyPI), install this repo into it in editable
+# mode and build the cdpr_msgs interface package into it. Steps are keyed on stamp files, so a
+# second run with nothing changed only checks timestamps.
+
+SHELL := /bin/bash
+.SHELLFLAGS := -euo pipefail -c
+.DEFAULT_GOAL := help
+
+PYTHON ?= python3
+VENV ?= .venv
+VPY := $(VENV)/bin/python
+REQS := requirements/base.txt requirements/build.txt requirements/test.txt
+MSG_SRCS := $(wildcard msg_defs/msg/*.msg) msg_defs/CMakeLists.txt msg_defs/package.xml \
+            tools/build_msgs.sh tools/fix_wheel_cmake.py
+LINT_PATHS := $(wildcard cdpr_ros sim_node tests tools bench) setup.py
+
+STAMP_DEPS := $(VENV)/.stamp-deps
+STAMP_DEV := $(VENV)/.stamp-develop
+STAMP_MSGS := $(VENV)/.stamp-msgs
+
+.PHONY: help setup demo test lint pytest clean distclean
+
+help:
+	@echo "make demo   - run the simulated robot graph"
+	@echo "make test   - lint + tests"
+	@echo "make setup  - only create/update $(VENV) and build cdpr_msgs"
+	@echo "make lint   - ruff check"
+	@echo "make clean  - remove build outputs (keeps $(VENV)); distclean also removes $(VENV)"
+
+setup: $(STAMP_DEPS) $(STAMP_DEV) $(STAMP_MSGS)
+
+$(VPY):
+	$(PYTHON) -m venv $(VENV)
+
+# Runtime, build and test requirements in one resolve, so pins can't drift apart.
+$(STAMP_DEPS): $(REQS) | $(VPY)
+	$(VPY) -m pip install -q --upgrade pip
+	$(VPY) -m pip install -q $(addprefix -r ,$(REQS))
+	touch $@
+
+# Editable install: console scripts land in $(VENV)/bin (PEP 660; setup.cfg's lib/cdpr_ros
+# script dir applies to colcon's `setup.py install` only). The editable finder maps the top-level
+# packages that exist at install time, so a new one (sim_node/__init__.py) triggers a reinstall.
+$(STAMP_DEV): setup.py setup.cfg package.xml $(wildcard */__init__.py) $(STAMP_DEPS)
+	$(VPY) -m pip install -q --no-deps --no-build-isolation -e .
+	touch $@
+
+$(STAMP_MSGS): $(MSG_SRCS) $(STAMP_DEPS)
+	tools/build_msgs.sh $(VENV) build/cdpr_msgs
+	touch $@
+
+# DDS kept on this host and on a private domain per run, logs in a temp dir.
+demo: setup
+	export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST; \
+	export ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-$$(( $$$$ % 100 + 1 ))}; \
+	export ROS_LOG_DIR=$${ROS_LOG_DIR:-$$(mktemp -d -t cdpr-demo-log.XXXXXX)}; \
+	$(VPY) -m cdpr_ros.demo
+
+lint: $(STAMP_DEPS)
+	$(VENV)/bin/ruff check $(LINT_PATHS)
+
+pytest: setup
+	$(VPY) -m pytest tests -q
+
+test: setup
+	$(MAKE) --no-print-directory lint
+	$(MAKE) --no-print-directory pytest
+
+clean:
+	rm -rf build install log .pytest_cache .ruff_cache *.egg-info
+
+distclean: clean
+	rm -rf $(VENV)

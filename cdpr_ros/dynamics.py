@@ -1,0 +1,208 @@
+"""Point-mass CDPR dynamics under zero-order-hold cable tensions, batched over robots.
+
+Two integration modes:
+
+* ``paper``: the authors' env, step-exact: explicit Euler at the control period,
+  ``a = -J^T t / m + g``, ``p' = p + dt v``, ``v' = clip(v + dt a, -v_max, v_max)``.
+* ``fine`` (default): velocity Verlet sub-steps of ``physics_dt`` (1 ms), no velocity clip.
+  The cable force depends on position only, so velocity Verlet is second order, symplectic
+  and exact whenever the acceleration is constant (free fall, the constant-force case); the
+  tests compare it with the analytic solutions and with a tight adaptive RK45 reference.
+
+Every function takes arrays of shape (N, 3) (positions, velocities) and (N, n) (tensions);
+one robot is the N = 1 case.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from cdpr_ros.kinematics import cable_force, jacobian
+from cdpr_ros.robot import RobotDescription
+
+IntegrationMode = Literal["paper", "fine"]
+INTEGRATION_MODES: tuple[str, ...] = ("paper", "fine")
+
+
+def acceleration(
+    robot: RobotDescription, position: np.ndarray, tensions: np.ndarray, mass: float | None = None
+) -> np.ndarray:
+    """``-J^T t / m + g`` at ``position`` (N, 3) for ``tensions`` (N, n)."""
+    m = robot.mass if mass is None else mass
+    return cable_force(jacobian(robot.anchors, position), tensions) / m + robot.gravity_vector
+
+
+def step_paper(
+    robot: RobotDescription,
+    position: np.ndarray,
+    velocity: np.ndarray,
+    tensions: np.ndarray,
+    dt: float,
+    mass: float | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """One explicit-Euler step of the paper's env (velocity clipped per axis)."""
+    acc = acceleration(robot, position, tensions, mass)
+    new_position = position + dt * velocity
+    new_velocity = np.clip(velocity + dt * acc, -robot.max_speed, robot.max_speed)
+    return new_position, new_velocity
+
+
+def step_fine(
+    robot: RobotDescription,
+    position: np.ndarray,
+    velocity: np.ndarray,
+    tensions: np.ndarray,
+    dt: float,
+    physics_dt: float = 1e-3,
+    mass: float | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Integrate ``dt`` seconds with velocity-Verlet sub-steps no longer than ``physics_dt``."""
+    n_sub = max(1, int(np.ceil(dt / physics_dt - 1e-9)))
+    h = dt / n_sub
+    m = robot.mass if mass is None else mass
+    anchors = robot.anchors
+    g = robot.gravity_vector
+    p = np.array(position, dtype=np.float64)
+    v = np.array(velocity, dtype=np.float64)
+    t = np.asarray(tensions, dtype=np.float64)[..., None]  # (N, n, 1)
+    inv_m = 1.0 / m
+
+    def acc(pos: np.ndarray) -> np.ndarray:
+        vec = pos[..., None, :] - anchors
+        unit = vec / np.sqrt(np.einsum("...ij,...ij->...i", vec, vec))[..., None]
+        return g - inv_m * (unit * t).sum(axis=-2)
+
+    a = acc(p)
+    half_h = 0.5 * h
+    for _ in range(n_sub):
+        v += half_h * a
+        p += h * v
+        a = acc(p)
+        v += half_h * a
+    return p, v
+
+
+@dataclass
+class Realism:
+    """Optional imperfections for robustness studies; all off by default.
+
+    ``mass_error`` scales the plant's true mass (0.2 = 20 % heavier than the model);
+    ``sensor_noise`` / ``velocity_noise`` are Gaussian std (m, m/s) added to what is observed;
+    ``actuation_noise`` is Gaussian std (N) added to the commanded tensions before clipping;
+    ``delay_steps`` delays each command by that many control periods.
+    """
+
+    mass_error: float = 0.0
+    sensor_noise: float = 0.0
+    velocity_noise: float = 0.0
+    actuation_noise: float = 0.0
+    delay_steps: int = 0
+
+    def __post_init__(self) -> None:
+        if not -0.9 <= self.mass_error <= 10.0:
+            raise ValueError(f"mass_error must be in [-0.9, 10], got {self.mass_error}")
+        for name in ("sensor_noise", "velocity_noise", "actuation_noise"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if not (isinstance(self.delay_steps, int) and 0 <= self.delay_steps <= 100):
+            raise ValueError(f"delay_steps must be an integer in [0, 100], got {self.delay_steps}")
+
+    @property
+    def active(self) -> bool:
+        return any(
+            (self.mass_error, self.sensor_noise, self.velocity_noise, self.actuation_noise,
+             self.delay_steps)
+        )
+
+
+class Plant:
+    """N simulated robots: state, zero-order-hold stepping, clipping, optional realism."""
+
+    def __init__(
+        self,
+        robot: RobotDescription,
+        n: int = 1,
+        mode: IntegrationMode = "fine",
+        physics_dt: float = 1e-3,
+        realism: Realism | None = None,
+        seed: int | None = None,
+    ) -> None:
+        if mode not in INTEGRATION_MODES:
+            raise ValueError(f"integration mode must be one of {INTEGRATION_MODES}, got {mode!r}")
+        if not 0 < physics_dt <= 0.1:
+            raise ValueError(f"physics_dt must be in (0, 0.1] s, got {physics_dt}")
+        if n < 1:
+            raise ValueError(f"need at least one robot, got n={n}")
+        self.robot = robot
+        self.n = n
+        self.mode = mode
+        self.physics_dt = physics_dt
+        self.realism = realism or Realism()
+        self.rng = np.random.default_rng(seed)
+        self.position = np.zeros((n, 3))
+        self.velocity = np.zeros((n, 3))
+        self.applied = np.zeros((n, robot.n_cables))
+        self._queue: list[np.ndarray] = []
+
+    @property
+    def true_mass(self) -> float:
+        return self.robot.mass * (1.0 + self.realism.mass_error)
+
+    def reset(self, position: np.ndarray, velocity: np.ndarray | None = None,
+              mask: np.ndarray | None = None) -> None:
+        """Set the state of all robots, or of those where ``mask`` is true."""
+        position = np.broadcast_to(np.asarray(position, dtype=np.float64), (self.n, 3))
+        velocity = np.zeros((self.n, 3)) if velocity is None else np.broadcast_to(
+            np.asarray(velocity, dtype=np.float64), (self.n, 3))
+        idx = slice(None) if mask is None else mask
+        self.position[idx] = position[idx]
+        self.velocity[idx] = velocity[idx]
+        self.applied[idx] = 0.0
+        if mask is None:
+            self._queue.clear()
+        else:
+            for cmd in self._queue:
+                cmd[idx] = 0.0
+
+    def clip(self, tensions: np.ndarray) -> np.ndarray:
+        return np.clip(tensions, self.robot.tension_min, self.robot.tension_max)
+
+    def step(self, tensions: np.ndarray, dt: float) -> None:
+        """Hold ``tensions`` (N, n) for ``dt`` seconds (clipped to the limits at the plant)."""
+        tensions = np.asarray(tensions, dtype=np.float64)
+        if tensions.shape != (self.n, self.robot.n_cables):
+            raise ValueError(
+                f"expected tensions of shape {(self.n, self.robot.n_cables)}, got {tensions.shape}"
+            )
+        if not np.all(np.isfinite(tensions)):
+            raise ValueError("tensions must be finite")
+        real = self.realism
+        if real.delay_steps:
+            self._queue.append(tensions.copy())
+            if len(self._queue) > real.delay_steps:
+                tensions = self._queue.pop(0)
+            else:
+                tensions = np.zeros_like(tensions)
+        if real.actuation_noise:
+            tensions = tensions + self.rng.normal(0.0, real.actuation_noise, tensions.shape)
+        applied = self.clip(tensions)
+        mass = self.true_mass
+        if self.mode == "paper":
+            self.position, self.velocity = step_paper(
+                self.robot, self.position, self.velocity, applied, dt, mass)
+        else:
+            self.position, self.velocity = step_fine(
+                self.robot, self.position, self.velocity, applied, dt, self.physics_dt, mass)
+        self.applied = applied
+
+    def observe(self) -> tuple[np.ndarray, np.ndarray]:
+        """Measured position and velocity (with sensor noise when enabled)."""
+        p, v = self.position.copy(), self.velocity.copy()
+        if self.realism.sensor_noise:
+            p += self.rng.normal(0.0, self.realism.sensor_noise, p.shape)
+        if self.realism.velocity_noise:
+            v += self.rng.normal(0.0, self.realism.velocity_noise, v.shape)
+        return p, v

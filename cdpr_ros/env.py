@@ -1,0 +1,163 @@
+"""Gymnasium environment ``CDPR4-v0`` and a native batched SB3 ``VecEnv``.
+
+Both are views of one :class:`~cdpr_ros.task.CDPRTask`: the env is the N = 1 case, the VecEnv
+steps all N robots in one numpy call (no loop over sub-envs).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvObs, VecEnvStepReturn
+
+from cdpr_ros.robot import RobotDescription, load_robot
+from cdpr_ros.task import CDPRTask, TaskConfig
+
+ENV_ID = "CDPR4-v0"
+
+
+def make_spaces(task: CDPRTask) -> tuple[gym.spaces.Box, gym.spaces.Space]:
+    obs_space = gym.spaces.Box(task.obs_low, task.obs_high, dtype=np.float32)
+    n = task.robot.n_cables
+    if task.config.action_type == "discrete":
+        action_space: gym.spaces.Space = gym.spaces.MultiDiscrete(
+            [task.config.discrete_levels] * n)
+    else:
+        action_space = gym.spaces.Box(-1.0, 1.0, (n,), dtype=np.float32)
+    return obs_space, action_space
+
+
+class CDPREnv(gym.Env):
+    """One robot reaching random targets (the paper's ``CDPR4_env``, with its flaws fixable).
+
+    ``reset(options=...)`` accepts ``position``, ``velocity`` and ``target`` to place the robot.
+    """
+
+    metadata = {"render_modes": []}
+
+    def __init__(
+        self,
+        robot: RobotDescription | str | None = None,
+        config: TaskConfig | None = None,
+        **options: Any,
+    ) -> None:
+        super().__init__()
+        robot = load_robot() if robot is None else robot
+        self.robot = load_robot(robot) if isinstance(robot, str) else robot
+        config = config or TaskConfig()
+        if options:
+            config = config.with_options(**options)
+        self.task = CDPRTask(self.robot, config, n=1)
+        self.observation_space, self.action_space = make_spaces(self.task)
+
+    @property
+    def config(self) -> TaskConfig:
+        return self.task.config
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        if seed is not None:
+            self.task.rng = np.random.default_rng(seed)
+            self.task.plant.rng = np.random.default_rng(seed + 1)
+        self.task.reset()
+        if options:
+            pos = options.get("position", self.task.plant.position[0])
+            self.task.set_state(
+                np.asarray(pos, dtype=np.float64)[None],
+                None if options.get("velocity") is None
+                else np.asarray(options["velocity"], dtype=np.float64)[None],
+                None if options.get("target") is None
+                else np.asarray(options["target"], dtype=np.float64)[None],
+            )
+        return self.task.observation()[0], {}
+
+    def step(self, action):
+        tensions = self.task.action_to_tensions(np.asarray(action)[None])
+        obs, reward, terminated, truncated, reached, out = self.task.step_tensions(tensions)
+        info = {"reached": bool(reached[0]), "out_of_bounds": bool(out[0]),
+                "tensions": self.task.plant.applied[0].copy()}
+        return obs[0], float(reward[0]), bool(terminated[0]), bool(truncated[0]), info
+
+
+class CDPRVecEnv(VecEnv):
+    """N robots stepped in one batched call, auto-reset like SB3's VecEnvs."""
+
+    def __init__(
+        self,
+        n_envs: int,
+        robot: RobotDescription | str | None = None,
+        config: TaskConfig | None = None,
+        seed: int | None = None,
+    ) -> None:
+        robot = load_robot() if robot is None else robot
+        self.robot = load_robot(robot) if isinstance(robot, str) else robot
+        self.task = CDPRTask(self.robot, config or TaskConfig(), n=n_envs, seed=seed)
+        obs_space, action_space = make_spaces(self.task)
+        self.render_mode = None
+        super().__init__(n_envs, obs_space, action_space)
+        self._actions: np.ndarray | None = None
+        self._seed = seed
+
+    @property
+    def config(self) -> TaskConfig:
+        return self.task.config
+
+    def reset(self) -> VecEnvObs:
+        if self._seed is not None:
+            self.task.rng = np.random.default_rng(self._seed)
+            self.task.plant.rng = np.random.default_rng(self._seed + 1)
+        self._reset_seeds()
+        self._reset_options()
+        return self.task.reset()
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = np.asarray(actions)
+
+    def step_wait(self) -> VecEnvStepReturn:
+        assert self._actions is not None, "step_async must be called first"
+        actions = self._actions.reshape(self.num_envs, -1)
+        obs, reward, terminated, truncated, reached, out = self.task.step_tensions(
+            self.task.action_to_tensions(actions))
+        done = terminated | truncated
+        infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
+        if np.any(done):
+            for i in np.flatnonzero(done):
+                infos[i]["terminal_observation"] = obs[i].copy()
+                infos[i]["TimeLimit.truncated"] = bool(truncated[i])
+                infos[i]["is_success"] = bool(reached[i])
+            obs = self.task.reset(done)
+        return obs, reward.astype(np.float32), done, infos
+
+    def close(self) -> None:
+        pass
+
+    def seed(self, seed: int | None = None) -> Sequence[None | int]:
+        self._seed = seed
+        return [None if seed is None else seed + i for i in range(self.num_envs)]
+
+    def get_attr(self, attr_name: str, indices=None) -> list[Any]:
+        return [getattr(self, attr_name) for _ in self._get_indices(indices)]
+
+    def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
+        setattr(self, attr_name, value)
+
+    def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs):
+        return [getattr(self, method_name)(*method_args, **method_kwargs)
+                for _ in self._get_indices(indices)]
+
+    def env_is_wrapped(self, wrapper_class, indices=None) -> list[bool]:
+        return [False for _ in self._get_indices(indices)]
+
+    def get_images(self):
+        return [None for _ in range(self.num_envs)]
+
+
+def register() -> None:
+    if ENV_ID not in gym.registry:
+        gym.register(id=ENV_ID, entry_point="cdpr_ros.env:CDPREnv")
+
+
+register()

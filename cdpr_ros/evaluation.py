@@ -1,0 +1,174 @@
+"""Evaluation protocols: the paper's waypoint protocol and time-synchronous tracking.
+
+Both run any :class:`~cdpr_ros.controllers.base.Controller` on the same plant, limits and
+budget. The waypoint protocol is the paper's (REFERENCE.md): start at waypoint 0 at rest; for
+each next waypoint run until the task terminates (within tolerance on every axis, or out of
+bounds) or ``max_steps`` pass; record ``|p - w_k|``; RMS over the errors with a leading 0.
+Velocity is kept between waypoints. Timed tracking moves the reference in time at the control
+period and scores ``|p(t) - p_ref(t)|`` at every control instant over a budget in seconds.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from cdpr_ros.controllers.base import Controller, Setpoint, State
+from cdpr_ros.dynamics import Plant, Realism
+from cdpr_ros.robot import RobotDescription
+from cdpr_ros.task import CDPRTask, TaskConfig
+from cdpr_ros.trajectories import TimedTrajectory
+
+
+@dataclass
+class WaypointResult:
+    errors: np.ndarray  # (K,), first element 0
+    times: np.ndarray  # (K,), simulated time at which each error was recorded
+    positions: np.ndarray  # (steps + 1, 3)
+    reached: int
+    steps: int
+    dt: float
+    saturated_steps: int
+
+    @property
+    def rms(self) -> float:
+        return float(np.sqrt(np.mean(self.errors**2)))
+
+    @property
+    def max(self) -> float:
+        return float(np.max(self.errors))
+
+    @property
+    def sim_time_s(self) -> float:
+        return self.steps * self.dt
+
+    def summary(self) -> dict:
+        return {"rms_m": self.rms, "max_m": self.max, "sim_time_s": self.sim_time_s,
+                "reached": self.reached, "waypoints": len(self.errors) - 1,
+                "saturation_share": self.saturated_steps / max(1, self.steps)}
+
+
+@dataclass
+class TimedResult:
+    times: np.ndarray
+    positions: np.ndarray
+    references: np.ndarray
+    tensions: np.ndarray
+    dt: float
+    duration: float
+    tolerance: float
+    saturated: np.ndarray = field(repr=False)
+
+    @property
+    def errors(self) -> np.ndarray:
+        return np.linalg.norm(self.positions - self.references, axis=1)
+
+    @property
+    def rms(self) -> float:
+        return float(np.sqrt(np.mean(self.errors**2)))
+
+    @property
+    def max(self) -> float:
+        return float(np.max(self.errors))
+
+    @property
+    def time_to_complete_s(self) -> float | None:
+        """First time after the reference has ended that the robot is within tolerance of the
+        final point and stays there for the rest of the budget (None if never)."""
+        err = self.errors
+        after = self.times >= self.duration - 1e-9
+        ok = err <= self.tolerance
+        for i in np.flatnonzero(after):
+            if np.all(ok[i:]):
+                return float(self.times[i])
+        return None
+
+    def summary(self) -> dict:
+        return {"rms_m": self.rms, "max_m": self.max,
+                "time_to_complete_s": self.time_to_complete_s,
+                "saturation_share": float(np.mean(self.saturated)) if len(self.saturated) else 0.0,
+                "sim_time_s": float(self.times[-1]), "steps": len(self.times) - 1}
+
+
+def _at_limit(robot: RobotDescription, tensions: np.ndarray) -> bool:
+    return bool(np.any(tensions <= robot.tension_min + 1e-6)
+                or np.any(tensions >= robot.tension_max - 1e-6))
+
+
+def run_waypoints(
+    controller: Controller,
+    robot: RobotDescription,
+    points: np.ndarray,
+    config: TaskConfig | None = None,
+    seed: int | None = 0,
+) -> WaypointResult:
+    """The paper's waypoint protocol (``config.max_steps`` steps per waypoint)."""
+    config = config or TaskConfig()
+    points = np.asarray(points, dtype=np.float64)
+    task = CDPRTask(robot, config, n=1, seed=seed)
+    task.set_state(points[0][None], np.zeros((1, 3)), target=points[min(1, len(points) - 1)][None])
+    controller.reset()
+    errors = [0.0]
+    times = [0.0]
+    positions = [task.plant.position[0].copy()]
+    steps = reached = saturated = 0
+    for k in range(1, len(points)):
+        target = points[k]
+        task.set_target(target[None])
+        setpoint = Setpoint(target)
+        for _ in range(config.max_steps):
+            p, v = task.plant.observe()
+            tensions = controller.compute(State(p[0], v[0]), setpoint, config.dt)
+            _, _, terminated, _, hit, _ = task.step_tensions(np.asarray(tensions)[None])
+            steps += 1
+            saturated += _at_limit(robot, task.plant.applied[0])
+            positions.append(task.plant.position[0].copy())
+            if terminated[0]:
+                reached += int(hit[0])
+                break
+        errors.append(float(np.linalg.norm(task.plant.position[0] - target)))
+        times.append(steps * config.dt)
+    return WaypointResult(np.array(errors), np.array(times), np.array(positions), reached, steps,
+                          config.dt, saturated)
+
+
+def run_timed(
+    controller: Controller,
+    robot: RobotDescription,
+    trajectory: TimedTrajectory,
+    dt: float = 0.1,
+    mode: str = "fine",
+    budget_s: float | None = None,
+    settle_s: float = 2.0,
+    tolerance: float = 0.01,
+    physics_dt: float = 1e-3,
+    realism: Realism | None = None,
+    seed: int | None = 0,
+) -> TimedResult:
+    """Track ``trajectory`` in time for ``budget_s`` seconds (default: duration + settle)."""
+    budget = trajectory.duration + settle_s if budget_s is None else budget_s
+    n_steps = int(round(budget / dt))
+    plant = Plant(robot, 1, mode, physics_dt, realism, seed=seed)
+    start = trajectory.sample(0.0)
+    plant.reset(start.position[None], start.velocity[None])
+    controller.reset()
+    times = np.arange(n_steps + 1) * dt
+    positions = np.empty((n_steps + 1, 3))
+    refs = np.empty((n_steps + 1, 3))
+    tensions = np.empty((n_steps, robot.n_cables))
+    saturated = np.zeros(n_steps, dtype=bool)
+    for k in range(n_steps + 1):
+        ref = trajectory.sample(times[k])
+        positions[k] = plant.position[0]
+        refs[k] = ref.position
+        if k == n_steps:
+            break
+        p, v = plant.observe()
+        cmd = controller.compute(State(p[0], v[0]),
+                                 Setpoint(ref.position, ref.velocity, ref.acceleration), dt)
+        plant.step(np.asarray(cmd)[None], dt)
+        tensions[k] = plant.applied[0]
+        saturated[k] = _at_limit(robot, plant.applied[0])
+    return TimedResult(times, positions, refs, tensions, dt, trajectory.duration, tolerance,
+                       saturated)

@@ -1,0 +1,157 @@
+"""Kinematics and statics of a point-mass CDPR, batched over leading axes.
+
+Conventions (REFERENCE.md): cable ``i`` runs from its exit point ``a_i`` to the end effector
+``c``; ``l_i = c - a_i``; the Jacobian rows are the unit vectors ``S_i = l_i / |l_i|``
+(shape (..., n, 3)); a tension vector ``t`` (N) exerts ``F = -J^T t`` on the mass.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import least_squares, linprog
+
+from cdpr_ros.robot import RobotDescription
+
+
+def cable_vectors(anchors: np.ndarray, position: np.ndarray) -> np.ndarray:
+    """``c - a_i`` for every cable: position (..., 3) -> (..., n, 3)."""
+    return position[..., None, :] - anchors
+
+
+def cable_lengths(anchors: np.ndarray, position: np.ndarray) -> np.ndarray:
+    """Inverse kinematics: straight-line cable lengths (m), (..., 3) -> (..., n)."""
+    return np.linalg.norm(cable_vectors(anchors, position), axis=-1)
+
+
+def jacobian(anchors: np.ndarray, position: np.ndarray) -> np.ndarray:
+    """Unit vectors from each exit point to the end effector, (..., 3) -> (..., n, 3)."""
+    vec = cable_vectors(anchors, position)
+    return vec / np.linalg.norm(vec, axis=-1, keepdims=True)
+
+
+def cable_force(jac: np.ndarray, tensions: np.ndarray) -> np.ndarray:
+    """Net cable force on the mass, ``-J^T t``: (..., n, 3), (..., n) -> (..., 3)."""
+    return -np.einsum("...ij,...i->...j", jac, tensions)
+
+
+def forward_kinematics(
+    anchors: np.ndarray, lengths: np.ndarray, guess: np.ndarray | None = None
+) -> np.ndarray:
+    """End-effector position from measured cable lengths, by least squares (one robot)."""
+    lengths = np.asarray(lengths, dtype=np.float64)
+    if lengths.shape != (anchors.shape[0],):
+        raise ValueError(f"expected {anchors.shape[0]} cable lengths, got shape {lengths.shape}")
+    if not np.all(np.isfinite(lengths)) or np.any(lengths <= 0):
+        raise ValueError("cable lengths must be finite and positive")
+    if guess is None:
+        # Below the exit points' centroid: suspended robots hang under their anchors.
+        guess = anchors.mean(axis=0) - np.array([0.0, 0.0, lengths.mean()])
+    sol = least_squares(
+        lambda p: cable_lengths(anchors, p) - lengths,
+        np.asarray(guess, dtype=np.float64),
+        jac=lambda p: jacobian(anchors, p),
+        xtol=1e-14,
+        ftol=1e-14,
+        gtol=1e-14,
+    )
+    return sol.x
+
+
+def _tension_line(jac: np.ndarray, wrench: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For one redundant cable (n = 4): every ``t`` with ``-J^T t = wrench`` is ``t_p + s k``.
+
+    Returns the least-norm ``t_p`` (..., 4) and the unit null vector ``k`` (..., 4) of ``J^T``.
+    """
+    jt = -np.swapaxes(jac, -1, -2)  # (..., 3, 4)
+    t_p = np.einsum("...ij,...j->...i", np.linalg.pinv(jt), wrench)
+    return t_p, np.linalg.svd(jt)[2][..., -1, :]
+
+
+def _feasible_interval(t_p: np.ndarray, k: np.ndarray, lo: float, hi: float):
+    """The interval of ``s`` keeping ``t_p + s k`` within [lo, hi] (empty when s_lo > s_hi)."""
+    safe = np.where(np.abs(k) < 1e-12, 1e-12, k)
+    a = (lo - t_p) / safe
+    b = (hi - t_p) / safe
+    return np.max(np.minimum(a, b), axis=-1), np.min(np.maximum(a, b), axis=-1)
+
+
+def distribute_tensions(
+    robot: RobotDescription, position: np.ndarray, force: np.ndarray, clip: bool = True
+) -> np.ndarray:
+    """Cable tensions producing ``force`` (N) on the mass, as near mid-range as the limits allow.
+
+    Minimises ``|t - t_mid|`` subject to ``-J^T t = force`` and the tension limits. For four
+    cables this is closed form and vectorized (a line of solutions, clipped to its feasible
+    interval); for other counts a bounded least-squares per position. Where ``force`` is not
+    feasible the nearest-mid solution is returned clipped to the limits (``clip``) or raw.
+    Batched over leading axes of ``position`` and ``force``.
+    """
+    position = np.asarray(position, dtype=np.float64)
+    force = np.broadcast_to(np.asarray(force, dtype=np.float64), position.shape)
+    lo, hi = robot.tension_min, robot.tension_max
+    mid = 0.5 * (lo + hi)
+    jac = jacobian(robot.anchors, position)
+    if robot.n_cables == 4:
+        t_p, k = _tension_line(jac, force)
+        s_mid = np.einsum("...i,...i->...", mid - t_p, k)
+        s_lo, s_hi = _feasible_interval(t_p, k, lo, hi)
+        s = np.where(s_lo <= s_hi, np.clip(s_mid, s_lo, np.maximum(s_lo, s_hi)), s_mid)
+        t = t_p + s[..., None] * k
+    else:
+        from scipy.optimize import lsq_linear
+
+        n = robot.n_cables
+        weight = 1e4
+        flat_j = jac.reshape(-1, n, 3)
+        flat_f = force.reshape(-1, 3)
+        out = np.empty((len(flat_j), n))
+        for i, (j, f) in enumerate(zip(flat_j, flat_f, strict=True)):
+            a = np.vstack([-weight * j.T, np.eye(n)])
+            b = np.concatenate([weight * f, np.full(n, mid)])
+            out[i] = lsq_linear(a, b, bounds=(lo, hi)).x if clip else np.linalg.lstsq(
+                a, b, rcond=None)[0]
+        t = out.reshape(jac.shape[:-1])
+    return np.clip(t, lo, hi) if clip else t
+
+
+def static_tensions(robot: RobotDescription, position: np.ndarray) -> np.ndarray:
+    """Tensions that hold the mass at rest at ``position`` (gravity compensation)."""
+    weight = -robot.mass * robot.gravity_vector  # force the cables must supply
+    return distribute_tensions(robot, position, np.broadcast_to(weight, np.shape(position)))
+
+
+def wrench_feasible(
+    robot: RobotDescription, position: np.ndarray, force: np.ndarray, tol: float = 1e-9
+) -> bool:
+    """Whether some tensions within limits produce exactly ``force`` at ``position`` (LP)."""
+    jac = jacobian(robot.anchors, np.asarray(position, dtype=np.float64))
+    n = robot.n_cables
+    res = linprog(
+        c=np.zeros(n),
+        A_eq=-jac.T,
+        b_eq=np.asarray(force, dtype=np.float64),
+        bounds=[(robot.tension_min, robot.tension_max)] * n,
+        method="highs",
+    )
+    if res.status != 0:
+        return False
+    return bool(np.allclose(-jac.T @ res.x, force, atol=max(tol, 1e-7)))
+
+
+def statically_feasible(robot: RobotDescription, position: np.ndarray) -> np.ndarray:
+    """Whether the mass can be held at rest at each ``position`` (..., 3) within the limits.
+
+    With one redundant cable (n = 4 in 3-D) the tensions that balance gravity form a line
+    ``t_p + s k`` and the test is a closed-form interval intersection, vectorized; otherwise
+    one LP per position.
+    """
+    position = np.asarray(position, dtype=np.float64)
+    weight = -robot.mass * robot.gravity_vector
+    if robot.n_cables != 4:
+        flat = position.reshape(-1, 3)
+        out = np.array([wrench_feasible(robot, q, weight) for q in flat], dtype=bool)
+        return out.reshape(position.shape[:-1])
+    t_p, k = _tension_line(jacobian(robot.anchors, position),
+                           np.broadcast_to(weight, position.shape))
+    s_lo, s_hi = _feasible_interval(t_p, k, robot.tension_min, robot.tension_max)
+    return s_lo <= s_hi + 1e-12

@@ -1,0 +1,77 @@
+"""Tables (JSON, Markdown) and plots of evaluation results."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+def write_table(path_stem: Path, table: dict[str, Any], columns: list[tuple[str, str]],
+                title: str, notes: list[str] | None = None) -> None:
+    """``<stem>.json`` holding ``table`` and ``<stem>.md`` with the rows as a Markdown table."""
+    path_stem.parent.mkdir(parents=True, exist_ok=True)
+    path_stem.with_suffix(".json").write_text(json.dumps(table, indent=2, default=_jsonable)
+                                              + "\n")
+    lines = [f"# {title}", ""]
+    lines.append("| " + " | ".join(label for _, label in columns) + " |")
+    lines.append("|" + "---|" * len(columns))
+    for row in table["rows"]:
+        lines.append("| " + " | ".join(_fmt(row.get(key)) for key, _ in columns) + " |")
+    if notes:
+        lines += [""] + [f"- {n}" for n in notes]
+    path_stem.with_suffix(".md").write_text("\n".join(lines) + "\n")
+
+
+def _fmt(value: Any) -> str:
+    if value is None:
+        return "–"
+    if isinstance(value, float):
+        return f"{value:.4f}" if abs(value) < 100 else f"{value:.1f}"
+    return str(value)
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    raise TypeError(f"not JSON serializable: {type(value)}")
+
+
+def plot_runs(path: Path, runs: list[dict[str, Any]], title: str) -> None:
+    """Path (x-y, reference vs actual) and error vs time for a list of runs.
+
+    Each run: ``label``, ``reference`` (K, 3), ``actual`` (M, 3), ``times`` (M,), ``errors``.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax_xy, ax_err) = plt.subplots(1, 2, figsize=(11, 4.5))
+    ref_drawn = False
+    for run in runs:
+        if not ref_drawn:
+            ref = np.asarray(run["reference"])
+            ax_xy.plot(ref[:, 0], ref[:, 1], "k--", lw=1, label="reference")
+            ref_drawn = True
+        act = np.asarray(run["actual"])
+        ax_xy.plot(act[:, 0], act[:, 1], lw=1, label=run["label"])
+        ax_err.plot(run["times"], np.asarray(run["errors"]) * 1000, lw=1, label=run["label"])
+    ax_xy.set_xlabel("x (m)")
+    ax_xy.set_ylabel("y (m)")
+    ax_xy.set_aspect("equal", adjustable="datalim")
+    ax_xy.grid(True)
+    ax_xy.legend(fontsize=8)
+    ax_err.set_xlabel("time (s)")
+    ax_err.set_ylabel("position error (mm)")
+    ax_err.grid(True)
+    ax_err.legend(fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)

@@ -1,0 +1,154 @@
+"""Robot description: geometry, mass and limits of a cable-driven parallel robot."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from cdpr_ros.paths import config_dir
+
+DEFAULT_ROBOT = "cdpr4"
+
+
+@dataclass(frozen=True)
+class Box:
+    """Axis-aligned box, metres."""
+
+    low: np.ndarray
+    high: np.ndarray
+
+    def __post_init__(self) -> None:
+        low = np.asarray(self.low, dtype=np.float64).reshape(3)
+        high = np.asarray(self.high, dtype=np.float64).reshape(3)
+        if not np.all(np.isfinite(low)) or not np.all(np.isfinite(high)):
+            raise ValueError("box bounds must be finite")
+        if np.any(low >= high):
+            raise ValueError(f"box min {low.tolist()} must be below max {high.tolist()}")
+        object.__setattr__(self, "low", low)
+        object.__setattr__(self, "high", high)
+
+    def contains(self, p: np.ndarray) -> np.ndarray:
+        """Whether each point of ``p`` (..., 3) lies inside the box (bounds included)."""
+        return np.all((p >= self.low) & (p <= self.high), axis=-1)
+
+    @property
+    def diagonal(self) -> float:
+        return float(np.linalg.norm(self.high - self.low))
+
+
+@dataclass(frozen=True)
+class RobotDescription:
+    """A point-mass CDPR: cable exit points, mass, gravity and tension limits (SI units)."""
+
+    anchors: np.ndarray
+    mass: float = 1.0
+    gravity: float = 9.81
+    tension_min: float = 0.0
+    tension_max: float = 15.0
+    drum_radius: float = 0.05
+    pulley_radius: float = 0.025
+    max_speed: float = 2.0
+    workspace: Box = field(default_factory=lambda: Box(np.full(3, -1.0), np.full(3, 1.0)))
+    target_bounds: Box | None = None
+    name: str = "cdpr"
+    frame_id: str = "world"
+
+    def __post_init__(self) -> None:
+        anchors = np.asarray(self.anchors, dtype=np.float64)
+        if anchors.ndim != 2 or anchors.shape[1] != 3 or anchors.shape[0] < 1:
+            raise ValueError(f"anchors must be a list of 3-D points, got shape {anchors.shape}")
+        if not np.all(np.isfinite(anchors)):
+            raise ValueError("anchors must be finite")
+        anchors.setflags(write=False)
+        object.__setattr__(self, "anchors", anchors)
+        if not self.mass > 0:
+            raise ValueError(f"mass must be positive, got {self.mass}")
+        if not self.gravity >= 0:
+            raise ValueError(f"gravity must be >= 0, got {self.gravity}")
+        if not 0 <= self.tension_min < self.tension_max:
+            raise ValueError(
+                f"need 0 <= tension_min < tension_max, got {self.tension_min}, {self.tension_max}"
+            )
+        if not self.max_speed > 0:
+            raise ValueError(f"max_speed must be positive, got {self.max_speed}")
+        if self.target_bounds is None:
+            object.__setattr__(self, "target_bounds", self.workspace)
+
+    @property
+    def n_cables(self) -> int:
+        return int(self.anchors.shape[0])
+
+    @property
+    def gravity_vector(self) -> np.ndarray:
+        return np.array([0.0, 0.0, -self.gravity])
+
+    @classmethod
+    def from_dict(cls, data: dict) -> RobotDescription:
+        known = {
+            "anchors", "mass", "gravity", "tension_min", "tension_max", "drum_radius",
+            "pulley_radius", "max_speed", "workspace", "target_bounds", "name", "frame_id",
+        }
+        unknown = set(data) - known
+        if unknown:
+            raise ValueError(f"unknown keys in robot description: {sorted(unknown)}")
+        if "anchors" not in data:
+            raise ValueError("robot description needs 'anchors'")
+        kwargs = dict(data)
+        for key in ("workspace", "target_bounds"):
+            if key in kwargs and kwargs[key] is not None:
+                box = kwargs[key]
+                if not isinstance(box, dict) or set(box) != {"min", "max"}:
+                    raise ValueError(f"'{key}' must be a mapping with 'min' and 'max'")
+                kwargs[key] = Box(box["min"], box["max"])
+        for key in ("mass", "gravity", "tension_min", "tension_max", "drum_radius",
+                    "pulley_radius", "max_speed"):
+            if key in kwargs:
+                kwargs[key] = float(kwargs[key])
+        return cls(**kwargs)
+
+    def to_dict(self) -> dict:
+        return {
+            "name": self.name,
+            "frame_id": self.frame_id,
+            "mass": self.mass,
+            "gravity": self.gravity,
+            "tension_min": self.tension_min,
+            "tension_max": self.tension_max,
+            "drum_radius": self.drum_radius,
+            "pulley_radius": self.pulley_radius,
+            "max_speed": self.max_speed,
+            "anchors": self.anchors.tolist(),
+            "workspace": {"min": self.workspace.low.tolist(), "max": self.workspace.high.tolist()},
+            "target_bounds": {
+                "min": self.target_bounds.low.tolist(),
+                "max": self.target_bounds.high.tolist(),
+            },
+        }
+
+
+def resolve_robot_path(name_or_path: str | Path) -> Path:
+    """A robot YAML from a path, or from a name in the package's ``config/robot_<name>.yaml``."""
+    path = Path(name_or_path)
+    if path.suffix in (".yaml", ".yml"):
+        return path
+    return config_dir() / f"robot_{name_or_path}.yaml"
+
+
+def load_robot(name_or_path: str | Path = DEFAULT_ROBOT) -> RobotDescription:
+    """Load a robot description YAML (a path, or a name like ``cdpr4``)."""
+    path = resolve_robot_path(name_or_path)
+    if not path.is_file():
+        raise FileNotFoundError(f"robot description not found: {path}")
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise ValueError(f"robot description {path} is not valid YAML: {exc}") from exc
+    if not isinstance(data, dict):
+        raise ValueError(f"robot description {path} must be a YAML mapping")
+    try:
+        return RobotDescription.from_dict(data)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"robot description {path}: {exc}") from exc

@@ -1,0 +1,224 @@
+"""The reaching task of the paper, batched over N robots (shared by the env and the VecEnv).
+
+Per step (REFERENCE.md): reward ``50 (d_before - d_after) / D + 5 (1 - d_after / D) - 5`` with
+``D`` the diagonal of the position bounds; ``+10000`` and termination when the end effector
+is within ``tolerance`` of the target on every axis; termination without updating the state
+(and without the ``-5``) when a step would leave the bounds; truncation is checked before the
+step counter increments, so an episode lasts at most ``max_steps + 1`` steps, as in the
+authors' code.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import Literal
+
+import numpy as np
+
+from cdpr_ros.dynamics import INTEGRATION_MODES, Plant, Realism
+from cdpr_ros.kinematics import statically_feasible
+from cdpr_ros.robot import RobotDescription
+
+ActionType = Literal["continuous", "discrete"]
+TargetSampling = Literal["reachable", "paper"]
+
+
+@dataclass(frozen=True)
+class TaskConfig:
+    """Options of the reaching task. Defaults: the paper's task in the fine-physics sim.
+
+    ``out_of_bounds_penalty`` (0 in the paper) is subtracted on a step that leaves the bounds:
+    with the paper's reward, leaving the box ends the per-step cost and is the best thing a
+    policy that has not yet found the target can do; a penalty above the worst episode's
+    accumulated cost removes that incentive (used for training, not for scoring).
+    """
+
+    dt: float = 0.1
+    mode: str = "fine"
+    physics_dt: float = 1e-3
+    max_steps: int = 32
+    tolerance: float = 0.01
+    success_reward: float = 10000.0
+    out_of_bounds_penalty: float = 0.0
+    action_type: ActionType = "continuous"
+    discrete_levels: int = 11
+    target_velocity_obs: bool = False
+    target_sampling: TargetSampling = "reachable"
+    curriculum_radius: float | None = None
+    initial_speed: float = 0.0
+    realism: Realism = field(default_factory=Realism)
+
+    def __post_init__(self) -> None:
+        if not 0 < self.dt <= 2.0:
+            raise ValueError(f"dt must be in (0, 2] s, got {self.dt}")
+        if self.mode not in INTEGRATION_MODES:
+            raise ValueError(f"mode must be one of {INTEGRATION_MODES}, got {self.mode!r}")
+        if self.action_type not in ("continuous", "discrete"):
+            raise ValueError(f"action_type must be 'continuous' or 'discrete', got "
+                             f"{self.action_type!r}")
+        if self.target_sampling not in ("reachable", "paper"):
+            raise ValueError(f"target_sampling must be 'reachable' or 'paper', got "
+                             f"{self.target_sampling!r}")
+        if self.discrete_levels < 2:
+            raise ValueError("discrete_levels must be >= 2")
+        if self.max_steps < 1:
+            raise ValueError("max_steps must be >= 1")
+        if not self.tolerance > 0:
+            raise ValueError("tolerance must be positive")
+        if self.curriculum_radius is not None and not self.curriculum_radius > 0:
+            raise ValueError("curriculum_radius must be positive or None")
+        if not self.initial_speed >= 0:
+            raise ValueError("initial_speed must be >= 0")
+
+    def with_options(self, **changes: object) -> TaskConfig:
+        return replace(self, **changes)
+
+    @property
+    def obs_dim(self) -> int:
+        return 12 if self.target_velocity_obs else 9
+
+
+def actions_to_tensions(robot: RobotDescription, config: TaskConfig,
+                        actions: np.ndarray) -> np.ndarray:
+    """Map actions (..., n) to tensions (N): Box [-1, 1] linearly onto the tension range, or
+    level indices 0..levels-1 onto evenly spaced tensions."""
+    lo, hi = robot.tension_min, robot.tension_max
+    a = np.asarray(actions, dtype=np.float64)
+    if config.action_type == "discrete":
+        return lo + (hi - lo) * a / (config.discrete_levels - 1)
+    return lo + (hi - lo) * (np.clip(a, -1.0, 1.0) + 1.0) / 2.0
+
+
+def build_observation(robot: RobotDescription, config: TaskConfig, position: np.ndarray,
+                      velocity: np.ndarray, target: np.ndarray,
+                      target_velocity: np.ndarray | None = None) -> np.ndarray:
+    """The policy input (..., 9) or (..., 12), float32: position, velocity (saturated at the
+    observation bounds, +-max_speed), target, [target velocity]."""
+    vmax = robot.max_speed
+    parts = [position, np.clip(velocity, -vmax, vmax), target]
+    if config.target_velocity_obs:
+        tv = np.zeros_like(target) if target_velocity is None else target_velocity
+        parts.append(np.clip(tv, -vmax, vmax))
+    return np.concatenate(parts, axis=-1).astype(np.float32)
+
+
+class CDPRTask:
+    """N independent episodes of the reaching task over one batched :class:`Plant`."""
+
+    def __init__(
+        self,
+        robot: RobotDescription,
+        config: TaskConfig | None = None,
+        n: int = 1,
+        seed: int | None = None,
+    ) -> None:
+        self.robot = robot
+        self.config = config or TaskConfig()
+        self.n = n
+        self.rng = np.random.default_rng(seed)
+        self.plant = Plant(robot, n, self.config.mode, self.config.physics_dt,
+                           self.config.realism, seed=None if seed is None else seed + 1)
+        self.target = np.zeros((n, 3))
+        self.target_velocity = np.zeros((n, 3))
+        self.steps = np.zeros(n, dtype=np.int64)
+        self.diagonal = robot.workspace.diagonal
+        self.obs_low, self.obs_high = self._obs_bounds()
+
+    # ----------------------------------------------------------------- spaces
+    def _obs_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        ws, tb, vmax = self.robot.workspace, self.robot.target_bounds, self.robot.max_speed
+        low = [ws.low, np.full(3, -vmax), tb.low]
+        high = [ws.high, np.full(3, vmax), tb.high]
+        if self.config.target_velocity_obs:
+            low.append(np.full(3, -vmax))
+            high.append(np.full(3, vmax))
+        return np.concatenate(low).astype(np.float32), np.concatenate(high).astype(np.float32)
+
+    def action_to_tensions(self, actions: np.ndarray) -> np.ndarray:
+        return actions_to_tensions(self.robot, self.config, actions)
+
+    # ------------------------------------------------------------- sampling
+    def _sample_points(self, k: int) -> np.ndarray:
+        ws = self.robot.workspace
+        if self.config.target_sampling == "paper":
+            tb = self.robot.target_bounds
+            return self.rng.uniform(tb.low, tb.high, (k, 3))
+        out = np.empty((0, 3))
+        while len(out) < k:  # rejection: inside the bounds and holdable at rest
+            cand = self.rng.uniform(ws.low, ws.high, (2 * (k - len(out)) + 4, 3))
+            out = np.concatenate([out, cand[statically_feasible(self.robot, cand)]])
+        return out[:k]
+
+    def reset(self, mask: np.ndarray | None = None) -> np.ndarray:
+        """Start new episodes (all, or where ``mask``): random start and target."""
+        idx = np.arange(self.n) if mask is None else np.flatnonzero(mask)
+        k = len(idx)
+        if k == 0:
+            return self.observation()
+        cfg, ws = self.config, self.robot.workspace
+        target = self._sample_points(k)
+        if cfg.curriculum_radius is None:
+            start = self._sample_points(k)
+        else:
+            offset = self.rng.normal(size=(k, 3))
+            offset *= (cfg.curriculum_radius * self.rng.uniform(0, 1, (k, 1)) ** (1 / 3)
+                       / np.linalg.norm(offset, axis=1, keepdims=True))
+            start = np.clip(np.clip(target, ws.low, ws.high) + offset, ws.low, ws.high)
+        velocity = self.rng.uniform(-cfg.initial_speed, cfg.initial_speed, (k, 3))
+        full_mask = np.zeros(self.n, dtype=bool)
+        full_mask[idx] = True
+        pos = np.zeros((self.n, 3))
+        vel = np.zeros((self.n, 3))
+        pos[idx], vel[idx] = start, velocity
+        self.plant.reset(pos, vel, full_mask)
+        self.target[idx] = target
+        self.target_velocity[idx] = 0.0
+        self.steps[idx] = 0
+        return self.observation()
+
+    def set_state(self, position: np.ndarray, velocity: np.ndarray | None = None,
+                  target: np.ndarray | None = None, mask: np.ndarray | None = None) -> None:
+        """Place robots and targets explicitly (evaluation)."""
+        self.plant.reset(position, velocity, mask)
+        if target is not None:
+            self.set_target(target, mask=mask)
+        idx = slice(None) if mask is None else mask
+        self.steps[idx] = 0
+
+    def set_target(self, target: np.ndarray, target_velocity: np.ndarray | None = None,
+                   mask: np.ndarray | None = None) -> None:
+        idx = slice(None) if mask is None else mask
+        self.target[idx] = np.broadcast_to(np.asarray(target, dtype=np.float64), (self.n, 3))[idx]
+        tv = np.zeros(3) if target_velocity is None else target_velocity
+        self.target_velocity[idx] = np.broadcast_to(
+            np.asarray(tv, dtype=np.float64), (self.n, 3))[idx]
+
+    # ---------------------------------------------------------------- steps
+    def observation(self) -> np.ndarray:
+        p, v = self.plant.observe()
+        return build_observation(self.robot, self.config, p, v, self.target,
+                                 self.target_velocity)
+
+    def step_tensions(self, tensions: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Advance every robot one control period; returns obs, reward, terminated, truncated,
+        reached, out_of_bounds (arrays over the N robots)."""
+        cfg = self.config
+        truncated = self.steps >= cfg.max_steps
+        d_before = np.linalg.norm(self.plant.position - self.target, axis=1)
+        old_p, old_v, old_applied = (self.plant.position.copy(), self.plant.velocity.copy(),
+                                     self.plant.applied.copy())
+        self.plant.step(tensions, cfg.dt)
+        self.steps += 1
+        new_p = self.plant.position
+        out = ~self.robot.workspace.contains(new_p)
+        d_after = np.linalg.norm(new_p - self.target, axis=1)
+        reward = 50.0 * (d_before - d_after) / self.diagonal + 5.0 * (1.0 - d_after / self.diagonal)
+        reward = np.where(out, reward - cfg.out_of_bounds_penalty, reward - 5.0)
+        if np.any(out):  # the paper's env keeps the old state on a step out of bounds
+            self.plant.position[out] = old_p[out]
+            self.plant.velocity[out] = old_v[out]
+            self.plant.applied[out] = old_applied[out]
+        reached = ~out & np.all(np.abs(self.plant.position - self.target) <= cfg.tolerance, axis=1)
+        reward = reward + np.where(reached, cfg.success_reward, 0.0)
+        terminated = reached | out
+        return self.observation(), reward, terminated, truncated & ~terminated, reached, out

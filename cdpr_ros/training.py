@@ -1,0 +1,210 @@
+"""Train SB3 / sb3-contrib policies on the batched CDPR VecEnv, from RL-Zoo-style YAML."""
+
+from __future__ import annotations
+
+import csv
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from cdpr_ros.env import CDPRVecEnv
+from cdpr_ros.manifest import register_policy
+from cdpr_ros.robot import load_robot
+from cdpr_ros.schedules import cosine_warmup
+from cdpr_ros.task import TaskConfig
+
+ALGOS = ("trpo", "ppo", "ppo_discrete", "td3", "ddpg")
+
+
+@dataclass
+class TrainSpec:
+    """One training run, as read from ``config/train/<algo>.yaml``."""
+
+    algo: str
+    name: str
+    seed: int = 0
+    n_envs: int = 16
+    total_timesteps: int = 100_000
+    wall_time_limit_s: float | None = None
+    lr0: float = 1e-3
+    robot: str = "cdpr4"
+    env: dict[str, Any] = field(default_factory=dict)
+    hyperparams: dict[str, Any] = field(default_factory=dict)
+    policy_kwargs: dict[str, Any] = field(default_factory=dict)
+    finetune: dict[str, Any] | None = None
+
+    def __post_init__(self) -> None:
+        if self.algo not in ALGOS:
+            raise ValueError(f"unknown algorithm {self.algo!r}; expected one of {ALGOS}")
+
+    @classmethod
+    def from_yaml(cls, path: str | Path) -> TrainSpec:
+        data = yaml.safe_load(Path(path).read_text())
+        if not isinstance(data, dict):
+            raise ValueError(f"{path}: expected a YAML mapping")
+        return cls(**data)
+
+
+def _policy_kwargs(raw: dict[str, Any]) -> dict[str, Any]:
+    import torch
+
+    out = dict(raw)
+    if "activation_fn" in out:
+        out["activation_fn"] = {"relu": torch.nn.ReLU, "tanh": torch.nn.Tanh}[out["activation_fn"]]
+    return out
+
+
+def make_model(spec: TrainSpec, env: Any, lr0: float, device: str = "cpu"):
+    """Build the SB3 model of ``spec`` on ``env`` with the cosine-with-warm-up schedule."""
+    from sb3_contrib import TRPO
+    from stable_baselines3 import DDPG, PPO, TD3
+
+    classes = {"trpo": TRPO, "ppo": PPO, "ppo_discrete": PPO, "td3": TD3, "ddpg": DDPG}
+    return classes[spec.algo](
+        "MlpPolicy",
+        env,
+        learning_rate=cosine_warmup(lr0),
+        seed=spec.seed,
+        device=device,
+        policy_kwargs=_policy_kwargs(spec.policy_kwargs) or None,
+        verbose=0,
+        **spec.hyperparams,
+    )
+
+
+def _task_config(spec: TrainSpec, extra: dict[str, Any] | None = None) -> TaskConfig:
+    options = dict(spec.env)
+    if spec.algo == "ppo_discrete":
+        options.setdefault("action_type", "discrete")
+    options.update(extra or {})
+    return TaskConfig(**options)
+
+
+def _wall_time_callback(limit_s: float | None):
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class WallTime(BaseCallback):
+        def _on_training_start(self) -> None:
+            self.t0 = time.monotonic()
+
+        def _on_step(self) -> bool:
+            return limit_s is None or time.monotonic() - self.t0 < limit_s
+
+    return WallTime()
+
+
+def _learn(model, steps: int, limit_s: float | None, progress: bool) -> tuple[int, float]:
+    t0 = time.monotonic()
+    start = model.num_timesteps
+    model.learn(steps, callback=_wall_time_callback(limit_s), progress_bar=progress,
+                reset_num_timesteps=False)
+    return model.num_timesteps - start, time.monotonic() - t0
+
+
+def plot_training_curves(monitor_csvs: list[Path], out_png: Path, title: str) -> None:
+    """Mean episode length and reward vs steps (the paper's Fig. 1) from VecMonitor CSVs."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rewards, lengths = [], []
+    for path in monitor_csvs:
+        with path.open() as fh:
+            fh.readline()  # JSON header line
+            for row in csv.DictReader(fh):
+                rewards.append(float(row["r"]))
+                lengths.append(int(row["l"]))
+    if not rewards:
+        return
+    steps = np.cumsum(lengths)
+    window = max(1, len(rewards) // 200)
+    kernel = np.ones(window) / window
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.5))
+    for ax, values, label in ((axes[0], lengths, "mean episode length"),
+                              (axes[1], rewards, "mean episode reward")):
+        smooth = np.convolve(values, kernel, mode="valid")
+        ax.plot(steps[window - 1:], smooth)
+        ax.set_xlabel("environment steps")
+        ax.set_ylabel(label)
+        ax.grid(True)
+    fig.suptitle(title)
+    fig.tight_layout()
+    out_png.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out_png, dpi=100)
+    plt.close(fig)
+
+
+def train(
+    spec: TrainSpec,
+    out_dir: Path,
+    log_dir: Path,
+    total_timesteps: int | None = None,
+    wall_time_limit_s: float | None = None,
+    finetune: bool = True,
+    progress: bool = True,
+    threads: int = 1,
+) -> dict[str, Any]:
+    """Train ``spec``, save ``out_dir/<name>.zip`` and register it in the manifest."""
+    import torch
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    torch.set_num_threads(threads)
+    robot = load_robot(spec.robot)
+    log_dir.mkdir(parents=True, exist_ok=True)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    steps = spec.total_timesteps if total_timesteps is None else total_timesteps
+    limit = spec.wall_time_limit_s if wall_time_limit_s is None else wall_time_limit_s
+
+    config = _task_config(spec)
+    env = VecMonitor(CDPRVecEnv(spec.n_envs, robot, config, seed=spec.seed),
+                     filename=str(log_dir / "monitor_main"))
+    model = make_model(spec, env, spec.lr0)
+    done_steps, wall = _learn(model, steps, limit, progress)
+    stages = [{"stage": "main", "steps": done_steps, "wall_time_s": round(wall, 1),
+               "env": config_to_dict(config)}]
+    csvs = [log_dir / "monitor_main.monitor.csv"]
+
+    if finetune and spec.finetune and total_timesteps is None:
+        ft = spec.finetune
+        config = _task_config(spec, ft.get("env"))
+        ft_env = VecMonitor(CDPRVecEnv(spec.n_envs, robot, config, seed=spec.seed + 1000),
+                            filename=str(log_dir / "monitor_finetune"))
+        model.set_env(ft_env)
+        model.learning_rate = cosine_warmup(float(ft.get("lr0", spec.lr0)))
+        model._setup_lr_schedule()
+        ft_steps, ft_wall = _learn(model, int(ft["total_timesteps"]),
+                                   ft.get("wall_time_limit_s"), progress)
+        stages.append({"stage": "finetune", "steps": ft_steps, "wall_time_s": round(ft_wall, 1),
+                       "env": config_to_dict(config)})
+        csvs.append(log_dir / "monitor_finetune.monitor.csv")
+
+    zip_path = out_dir / f"{spec.name}.zip"
+    model.save(zip_path)
+    plot_training_curves(csvs, log_dir / "training_curves.png", f"{spec.name} ({spec.algo})")
+    entry = register_policy(
+        out_dir,
+        name=spec.name,
+        algo=spec.algo,
+        zip_path=zip_path,
+        model=model,
+        robot=robot,
+        config=_task_config(spec),
+        seed=spec.seed,
+        stages=stages,
+        hyperparams={"n_envs": spec.n_envs, "lr0": spec.lr0, **spec.hyperparams,
+                     "policy_kwargs": spec.policy_kwargs},
+    )
+    (log_dir / "train_summary.json").write_text(json.dumps(entry, indent=2))
+    return entry
+
+
+def config_to_dict(config: TaskConfig) -> dict[str, Any]:
+    from dataclasses import asdict
+
+    return asdict(config)

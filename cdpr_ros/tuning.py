@@ -1,0 +1,75 @@
+"""PID gain tuning per control period with scipy, on trajectories not used for evaluation."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import yaml
+from scipy.optimize import minimize
+
+from cdpr_ros.controllers.pid import PIDController, PIDGains
+from cdpr_ros.evaluation import run_timed, run_waypoints
+from cdpr_ros.robot import RobotDescription
+from cdpr_ros.task import TaskConfig
+from cdpr_ros.trajectories import make_timed, waypoints
+
+# Tuning set: an off-centre, smaller, higher circle (waypoints and timed) and a few long
+# point-to-point hops. None of these is the circle, spiral 1 or spiral 2 of the evaluation.
+TUNING_CENTRE = (0.15, -0.1, 1.6)
+TUNING_RADIUS = 0.35
+HOPS = np.array([[0.0, 0.0, 1.2], [0.6, 0.4, 1.0], [-0.5, 0.6, 1.8], [-0.4, -0.7, 0.8],
+                 [0.3, -0.2, 2.2], [0.0, 0.0, 1.2]])
+
+
+def tuning_cost(robot: RobotDescription, gains: PIDGains, dt: float, mode: str = "fine",
+                budget_s: float = 3.2) -> float:
+    """Sum of waypoint-protocol and timed RMS (m) on the tuning set."""
+    steps = max(1, int(round(budget_s / dt)))
+    config = TaskConfig(dt=dt, mode=mode, max_steps=steps)
+    ring = waypoints("circle", 16, TUNING_CENTRE, TUNING_RADIUS)
+    cost = 0.0
+    for pts in (ring, HOPS):
+        cost += run_waypoints(PIDController(robot, gains), robot, pts, config).rms
+    timed = make_timed("circle", period=8.0, centre=TUNING_CENTRE, radius=TUNING_RADIUS)
+    cost += run_timed(PIDController(robot, gains), robot, timed, dt, mode).rms
+    return float(cost)
+
+
+def tune_pid(robot: RobotDescription, dt: float, mode: str = "fine",
+             start: PIDGains | None = None, max_evals: int = 80,
+             budget_s: float = 3.2) -> tuple[PIDGains, float]:
+    """Nelder-Mead over log(Kp, Ki, Kd); returns the best gains and their tuning cost."""
+    base = start or PIDGains(kp=30.0, ki=8.0, kd=10.0)
+
+    def gains_of(x: np.ndarray) -> PIDGains:
+        kp, ki, kd = np.exp(np.clip(x, -6.0, 7.0))
+        return PIDGains(kp=float(kp), ki=float(ki), kd=float(kd), gravity_ff=base.gravity_ff,
+                        mapping=base.mapping, accel_ff=base.accel_ff, i_limit=base.i_limit)
+
+    def cost(x: np.ndarray) -> float:
+        value = tuning_cost(robot, gains_of(x), dt, mode, budget_s)
+        return value if np.isfinite(value) else 1e3
+
+    x0 = np.log([base.kp, base.ki, base.kd])
+    res = minimize(cost, x0, method="Nelder-Mead",
+                   options={"maxfev": max_evals, "xatol": 0.02, "fatol": 1e-5,
+                            "initial_simplex": x0 + np.vstack([np.zeros(3), 0.7 * np.eye(3)])})
+    return gains_of(res.x), float(res.fun)
+
+
+def save_gains(path: Path, table: dict[float, tuple[PIDGains, float]], mode: str) -> None:
+    """Write ``{gains: {dt: {...}}}`` (merging with what the file already holds)."""
+    data = yaml.safe_load(path.read_text()) if path.is_file() else None
+    data = data or {}
+    gains = data.get("gains", {})
+    for dt, (g, cost) in sorted(table.items()):
+        gains[float(dt)] = {"kp": round(g.kp, 4), "ki": round(g.ki, 4), "kd": round(g.kd, 4),
+                            "gravity_ff": g.gravity_ff, "mapping": g.mapping,
+                            "accel_ff": g.accel_ff, "i_limit": g.i_limit,
+                            "tuning_cost_m": round(cost, 6)}
+    data["gains"] = dict(sorted(gains.items()))
+    data["mode"] = mode
+    data["note"] = ("Tuned by `cdpr-eval tune` (scipy Nelder-Mead over log gains) on the tuning "
+                    "set of cdpr_ros/tuning.py, not on the evaluation trajectories.")
+    path.write_text(yaml.safe_dump(data, sort_keys=False))

@@ -1,0 +1,48 @@
+"""Shared pytest fixtures for cdpr_ros."""
+
+from __future__ import annotations
+
+import os
+import random
+import shutil
+import tempfile
+
+import pytest
+
+# ---------------------------------------------------------------------------------------------
+# DDS isolation (packaging, issue #2)
+#
+# Every test run talks DDS on its own ROS_DOMAIN_ID, discovers only on this host, and logs into
+# a temp dir. This is applied when pytest imports this conftest, i.e. before any test module (and
+# so before rclpy.init anywhere) runs; subprocesses inherit it through os.environ or `ros_env`.
+# ---------------------------------------------------------------------------------------------
+
+_ROS_TMP = tempfile.mkdtemp(prefix='cdpr-ros-test-')
+ROS_ISOLATION_ENV = {
+    # 1..100: inside the range whose ports don't collide on Linux; random per session, so two
+    # runs on one machine (CI beside a developer) don't hear each other.
+    'ROS_DOMAIN_ID': str(random.SystemRandom().randint(1, 100)),
+    'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST',
+    'ROS_STATIC_PEERS': '',
+    'RMW_IMPLEMENTATION': 'rmw_fastrtps_cpp',
+    'ROS_HOME': os.path.join(_ROS_TMP, 'ros_home'),
+    'ROS_LOG_DIR': os.path.join(_ROS_TMP, 'log'),
+}
+os.environ.pop('ROS_LOCALHOST_ONLY', None)  # deprecated in Jazzy; would warn and override
+os.environ.update(ROS_ISOLATION_ENV)
+
+
+@pytest.fixture(scope='session', autouse=True)
+def _ros_isolation():
+    """Keep the isolation env in place for the whole session; remove its temp dir after."""
+    os.environ.update(ROS_ISOLATION_ENV)
+    yield dict(ROS_ISOLATION_ENV)
+    shutil.rmtree(_ROS_TMP, ignore_errors=True)
+
+
+@pytest.fixture
+def ros_env(_ros_isolation) -> dict[str, str]:
+    """Environment for ROS subprocesses: os.environ plus the isolation settings (a fresh copy)."""
+    env = dict(os.environ)
+    env.update(_ros_isolation)
+    return env

@@ -1,0 +1,102 @@
+"""Evaluation protocols, PID tuning and the cdpr-eval command."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from cdpr_ros.controllers import PIDController, PIDGains
+from cdpr_ros.eval_cli import main as eval_main
+from cdpr_ros.evaluation import run_timed, run_waypoints
+from cdpr_ros.kinematics import static_tensions
+from cdpr_ros.robot import load_robot
+from cdpr_ros.task import TaskConfig
+from cdpr_ros.trajectories import make_timed, waypoints
+
+ROBOT = load_robot()
+
+
+class Hold:
+    """Holds static tensions at the start: a controller that never moves."""
+
+    name = "hold"
+
+    def __init__(self, point):
+        self.t = static_tensions(ROBOT, np.asarray(point))
+
+    def reset(self):
+        pass
+
+    def compute(self, state, setpoint, dt):
+        return self.t
+
+
+def test_waypoint_protocol_scores_like_the_paper():
+    """A controller that never moves: each error is the distance from waypoint 0, 32 steps each,
+    RMS over [0, e1, ..., eK]."""
+    pts = waypoints("circle")
+    res = run_waypoints(Hold(pts[0]), ROBOT, pts, TaskConfig())
+    want = np.concatenate([[0.0], np.linalg.norm(pts[1:] - pts[0], axis=1)])
+    np.testing.assert_allclose(res.errors, want, atol=1e-9)
+    assert res.rms == pytest.approx(np.sqrt(np.mean(want**2)))
+    # 32 steps for each of waypoints 1..18; the circle's last waypoint is its first, so the
+    # robot that never moved is there, and the task ends that waypoint after one step
+    assert res.reached == 1
+    assert res.steps == 18 * 32 + 1
+    assert res.sim_time_s == pytest.approx(18 * 3.2 + 0.1)
+
+
+def test_waypoint_protocol_stops_at_tolerance_and_keeps_velocity():
+    pts = waypoints("circle")
+    res = run_waypoints(PIDController(ROBOT, PIDGains(kp=60, ki=1, kd=13)), ROBOT, pts)
+    assert res.reached >= 15
+    assert res.steps < 19 * 32  # waypoints end early when reached
+    assert res.rms < 0.02
+
+
+def test_timed_tracking_metrics():
+    traj = make_timed("circle", period=10.0)
+    res = run_timed(Hold(traj.start), ROBOT, traj, dt=0.1)
+    assert len(res.times) == 131  # 11 s of trajectory + 2 s settle at 10 Hz, both ends
+    errors = np.linalg.norm(res.positions - res.references, axis=1)
+    assert res.rms == pytest.approx(np.sqrt(np.mean(errors**2)))
+    assert res.time_to_complete_s is not None  # the circle ends where it starts
+    good = run_timed(PIDController(ROBOT, PIDGains(kp=60, ki=1, kd=13)), ROBOT, traj, dt=0.1)
+    assert good.rms < 0.005 < res.rms
+
+
+def test_time_budget_is_in_seconds():
+    traj = make_timed("hold", goal=np.array([0, 0, 1.0]), period=1.0)
+    for dt in (0.05, 0.2):
+        assert run_timed(Hold([0, 0, 1.0]), ROBOT, traj, dt=dt, budget_s=4.0).times[-1] == 4.0
+
+
+def test_cdpr_eval_writes_tables_and_plots(tmp_path):
+    gains = tmp_path / "gains.yaml"
+    gains.write_text("gains:\n  0.1: {kp: 60.0, ki: 1.0, kd: 13.0}\n")
+    code = eval_main(["table", "--controllers", "pid", "--gains", str(gains), "--out",
+                      str(tmp_path)])
+    assert code == 0
+    for protocol in ("waypoint", "timed"):
+        table = json.loads((tmp_path / f"{protocol}_table.json").read_text())
+        assert table["protocol"] == protocol and table["dt"] == 0.1
+        assert [r["trajectory"] for r in table["rows"]] == ["circle", "spiral1", "spiral2"]
+        assert all(r["rms_m"] < 0.02 for r in table["rows"])
+        assert (tmp_path / f"{protocol}_table.md").read_text().count("| pid |") == 3
+        assert (tmp_path / f"{protocol}_circle.png").stat().st_size > 10_000
+
+
+def test_cdpr_eval_reports_missing_gains(tmp_path, capsys):
+    code = eval_main(["table", "--gains", str(tmp_path / "nope.yaml"), "--out", str(tmp_path)])
+    assert code == 2
+    assert "not found" in capsys.readouterr().err
+
+
+def test_tuning_improves_on_its_start():
+    from cdpr_ros.tuning import tune_pid, tuning_cost
+
+    start = PIDGains(kp=10.0, ki=3.0, kd=4.0)
+    gains, cost = tune_pid(ROBOT, 0.1, start=start, max_evals=12)
+    assert cost < tuning_cost(ROBOT, start, 0.1)
