@@ -88,8 +88,6 @@ def test_colcon_builds_both_packages(colcon_ws):
 
 @pytest.mark.ros
 def test_colcon_installed_sim_node_publishes_state(colcon_ws, ros_env):
-    if not (REPO / 'sim_node' / 'sim_node.py').is_file():
-        pytest.skip('sim_node not written yet')
     ws, build_env = colcon_ws
     env = dict(ros_env)
     env.update({k: build_env[k] for k in ('AMENT_PREFIX_PATH', 'CMAKE_PREFIX_PATH', 'PATH')})
