@@ -2,9 +2,9 @@
 
 Waypoint lists follow REFERENCE.md exactly (circle n = 20; spirals of three n-point segments,
 every third point kept). A :class:`TimedTrajectory` gives position, velocity and acceleration
-at time ``t`` for the same shapes, traversed in ``period`` seconds after a smooth start from
-rest (the path parameter's speed ramps up with a smoothstep over ``ramp`` seconds, so
-velocity and acceleration start at zero and are continuous).
+at time ``t`` for the same shapes, traversed in ``period`` seconds of path time with a smooth
+start and stop (the speed of the path parameter ramps with a smoothstep over ``ramp`` s at each
+end, so the reference starts and ends at rest with continuous velocity and acceleration).
 """
 
 from __future__ import annotations
@@ -127,13 +127,20 @@ class TimedTrajectory:
         return self.sample(0.0).position
 
 
-def _smooth_progress(t: float, ramp: float) -> tuple[float, float, float]:
-    """Path time tau(t) with tau' ramping 0 -> 1 over ``ramp`` s by a smoothstep: tau, tau',
-    tau''. After the ramp tau = t - ramp / 2."""
+def _smooth_progress(t: float, ramp: float, total: float) -> tuple[float, float, float]:
+    """Path time tau(t) on [0, total] and its derivatives: tau' ramps 0 -> 1 over the first
+    ``ramp`` seconds by a smoothstep, stays 1, and ramps back to 0 over the last ``ramp``
+    seconds, so the reference starts and stops at rest with continuous acceleration."""
     if ramp <= 0:
-        return t, 1.0, 0.0
+        t = min(max(t, 0.0), total)
+        return t, (1.0 if 0 < t < total else 0.0), 0.0
     if t <= 0:
         return 0.0, 0.0, 0.0
+    if t >= total:
+        return total - ramp, 0.0, 0.0
+    if t > total - ramp:  # mirror of the start
+        tau, dtau, ddtau = _smooth_progress(total - t, ramp, total)
+        return (total - ramp) - tau, dtau, -ddtau
     if t >= ramp:
         return t - ramp / 2.0, 1.0, 0.0
     x = t / ramp
@@ -141,7 +148,8 @@ def _smooth_progress(t: float, ramp: float) -> tuple[float, float, float]:
 
 
 class ShapeTrajectory(TimedTrajectory):
-    """A shape traversed once in ``period`` seconds of path time after a ``ramp`` start."""
+    """A shape traversed once: ``period`` seconds of path time, with a smooth start and stop
+    of ``ramp`` seconds each (``duration = period + ramp``)."""
 
     def __init__(self, shape: Shape, period: float, ramp: float = 2.0) -> None:
         if not period > 0:
@@ -152,10 +160,12 @@ class ShapeTrajectory(TimedTrajectory):
         self.name = shape.name
         self.period = period
         self.ramp = ramp
-        self.duration = period + ramp / 2.0
+        if 2 * ramp > period + ramp:
+            raise ValueError(f"ramp {ramp} s is too long for a period of {period} s")
+        self.duration = period + ramp
 
     def sample(self, t: float) -> Sample:
-        tau, dtau, ddtau = _smooth_progress(min(max(t, 0.0), self.duration), self.ramp)
+        tau, dtau, ddtau = _smooth_progress(t, self.ramp, self.duration)
         rate = self.shape.segments / self.period  # du / dtau
         u = min(tau * rate, float(self.shape.segments))
         moving = t < self.duration

@@ -77,6 +77,9 @@ class SimNode(Node):
         self.declare_parameter("lockstep_timeout", 1.0, describe(
             "lockstep: wall seconds to wait for a command before stepping with the held one",
             low=0.001, high=60.0))
+        self.declare_parameter("hold_until_first_command", True, describe(
+            "keep the end effector still (drives braked) until the first valid command",
+            read_only=True))
         self.declare_parameter("expected_command_period", 0.0, describe(
             "real time: count a gap when commands are further apart than 1.5 x this, s "
             "(0 = off)", low=0.0, high=10.0))
@@ -107,6 +110,7 @@ class SimNode(Node):
         self.timeout = float(self.get_parameter("lockstep_timeout").value)
         self.expected_period = float(self.get_parameter("expected_command_period").value)
 
+        self.braked = bool(self.get_parameter("hold_until_first_command").value)
         self.counts = {"commands": 0, "rejected": 0, "clipped": 0, "gaps": 0}
         self.last_controller = ""
         self._last_arrival: float | None = None
@@ -222,12 +226,14 @@ class SimNode(Node):
         self._last_arrival = now_wall
         self._integrate_to(self.get_clock().now().nanoseconds)
         self.command = tensions
+        self.braked = False
 
     # --------------------------------------------------------------------- real time
     def _integrate_to(self, now_ns: int) -> None:
         dt = (now_ns - self.last_ns) * 1e-9
         if dt > 0:
-            self.plant.step(self.command[None], dt)
+            if not self.braked:
+                self.plant.step(self.command[None], dt)
             self.last_ns = now_ns
 
     def _realtime_tick(self) -> None:
@@ -277,6 +283,7 @@ class SimNode(Node):
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response):
         self.plant.reset(self.initial[None])
         self.command = np.zeros(self.robot.n_cables)
+        self.braked = bool(self.get_parameter("hold_until_first_command").value)
         response.success = True
         response.message = f"reset to {self.initial.tolist()}"
         return response

@@ -59,7 +59,7 @@ def test_waypoint_protocol_stops_at_tolerance_and_keeps_velocity():
 def test_timed_tracking_metrics():
     traj = make_timed("circle", period=10.0)
     res = run_timed(Hold(traj.start), ROBOT, traj, dt=0.1)
-    assert len(res.times) == 131  # 11 s of trajectory + 2 s settle at 10 Hz, both ends
+    assert len(res.times) == 141  # 12 s of trajectory + 2 s settle at 10 Hz, both ends
     errors = np.linalg.norm(res.positions - res.references, axis=1)
     assert res.rms == pytest.approx(np.sqrt(np.mean(errors**2)))
     assert res.time_to_complete_s is not None  # the circle ends where it starts

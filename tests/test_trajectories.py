@@ -68,7 +68,8 @@ def test_circle_period_and_speed():
     traj = make_timed("circle", period=10.0, ramp=2.0)
     speed = np.linalg.norm(traj.sample(5.0).velocity)
     assert speed == pytest.approx(2 * np.pi * 0.5 / 10.0, rel=1e-6)
-    assert traj.duration == pytest.approx(11.0)
+    assert traj.duration == pytest.approx(12.0)
+    np.testing.assert_allclose(traj.sample(11.999).velocity, 0, atol=1e-5)  # smooth stop
 
 
 def test_point_to_point_and_hold():

@@ -115,9 +115,15 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
     rclpy's signal handlers turn SIGINT and SIGTERM into a context shutdown, which ends the loop.
     """
     import rclpy
+    from rclpy.exceptions import NameValidationException, ParameterException
     from rclpy.executors import ExternalShutdownException
+    from rclpy.impl.implementation_singleton import rclpy_implementation
 
-    rclpy.init(args=sys.argv if args is None else args)
+    try:
+        rclpy.init(args=sys.argv if args is None else args)
+    except rclpy_implementation.RCLError as exc:  # e.g. a malformed --ros-args rule
+        print(f"error: {exc}".split(", at ")[0], file=sys.stderr)
+        return 2
     node = None
     try:
         node = factory()
@@ -129,7 +135,8 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except (ValueError, FileNotFoundError, RuntimeError) as exc:
+    except (ValueError, FileNotFoundError, RuntimeError, ParameterException,
+            NameValidationException) as exc:
         # Bad parameters or files at start-up: one clear line, no traceback spew.
         print(f"[{getattr(node, 'get_name', lambda: 'cdpr')()}] error: {exc}", file=sys.stderr)
         return 1

@@ -1,0 +1,236 @@
+"""Start and stop node processes and talk to a running graph (used by the demo and tests).
+
+No ``launch`` here: each node is a separate process of its installed executable, given
+``--ros-args`` (``-p``, ``--params-file``, ``-r``) exactly as ``ros2 run`` would. The client
+side is an rclpy node in its own context, spun in a background thread.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterable
+from pathlib import Path
+from typing import Any
+
+
+def executable(name: str) -> Path:
+    """Path of an installed cdpr_ros executable: beside this Python, else on PATH."""
+    local = Path(sys.executable).parent / name
+    if local.is_file():
+        return local
+    found = shutil.which(name)
+    if found is None:
+        raise FileNotFoundError(f"executable {name!r} not found (is cdpr_ros installed?)")
+    return Path(found)
+
+
+def param_arg(value: Any) -> str:
+    """A value in the YAML form ``-p name:=value`` expects."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(param_arg(v) for v in value) + "]"
+    if isinstance(value, float):
+        return repr(value)
+    return str(value)
+
+
+class NodeProcess:
+    """One node process. ``stop()`` sends SIGINT, then SIGTERM, then SIGKILL."""
+
+    def __init__(self, name: str, *, params_file: Path | None = None,
+                 params: dict[str, Any] | None = None, remaps: dict[str, str] | None = None,
+                 node_name: str | None = None, env: dict[str, str] | None = None,
+                 log_dir: Path | None = None) -> None:
+        self.name = name
+        args = [str(executable(name)), "--ros-args"]
+        if node_name:
+            args += ["-r", f"__node:={node_name}"]
+        if params_file is not None:
+            args += ["--params-file", str(params_file)]
+        for key, value in (params or {}).items():
+            args += ["-p", f"{key}:={param_arg(value)}"]
+        for src, dst in (remaps or {}).items():
+            args += ["-r", f"{src}:={dst}"]
+        self.args = args
+        self.env = dict(os.environ if env is None else env)
+        self.log_path = None if log_dir is None else log_dir / f"{node_name or name}.log"
+        self.proc: subprocess.Popen | None = None
+
+    def start(self) -> NodeProcess:
+        out = subprocess.DEVNULL
+        if self.log_path is not None:
+            self.log_path.parent.mkdir(parents=True, exist_ok=True)
+            out = self.log_path.open("wb")
+        self.proc = subprocess.Popen(self.args, env=self.env, stdout=out,
+                                     stderr=subprocess.STDOUT, start_new_session=True)
+        return self
+
+    @property
+    def running(self) -> bool:
+        return self.proc is not None and self.proc.poll() is None
+
+    def stop(self, timeout: float = 5.0) -> int | None:
+        if self.proc is None:
+            return None
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+            if self.proc.poll() is not None:
+                break
+            try:
+                self.proc.send_signal(sig)
+            except ProcessLookupError:
+                break
+            try:
+                self.proc.wait(timeout)
+            except subprocess.TimeoutExpired:
+                continue
+        return self.proc.poll()
+
+    def log(self) -> str:
+        if self.log_path is None or not self.log_path.is_file():
+            return ""
+        return self.log_path.read_text(errors="replace")
+
+
+class Graph:
+    """A set of node processes, stopped together (reverse order) on exit."""
+
+    def __init__(self) -> None:
+        self.nodes: list[NodeProcess] = []
+
+    def add(self, node: NodeProcess) -> NodeProcess:
+        self.nodes.append(node.start())
+        return node
+
+    def check_running(self) -> None:
+        dead = [n for n in self.nodes if not n.running]
+        if dead:
+            details = "\n".join(f"--- {n.name} (rc={n.proc.poll() if n.proc else None})\n"
+                                f"{n.log()[-2000:]}" for n in dead)
+            raise RuntimeError(f"node process(es) exited: {[n.name for n in dead]}\n{details}")
+
+    def stop(self) -> dict[str, int | None]:
+        return {n.name: n.stop() for n in reversed(self.nodes)}
+
+    def __enter__(self) -> Graph:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
+class GraphClient:
+    """An rclpy node in a private context for observing and steering a running graph."""
+
+    def __init__(self, name: str = "cdpr_graph_client", use_sim_time: bool = False) -> None:
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.parameter import Parameter
+
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node(name, context=self.context)
+        if use_sim_time:
+            self.node.set_parameters([Parameter("use_sim_time", value=True)])
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.lock = threading.Lock()
+        self._stop = False
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _spin(self) -> None:
+        while not self._stop and self.context.ok():
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def collect(self, msg_type: Any, topic: str, qos: Any,
+                stamp: bool = True) -> list[tuple[float, Any]]:
+        """Subscribe; returns a list that fills with (monotonic receive time, msg)."""
+        bucket: list[tuple[float, Any]] = []
+
+        def on_msg(msg: Any) -> None:
+            with self.lock:
+                bucket.append((time.monotonic(), msg))
+
+        with self.lock:
+            self.node.create_subscription(msg_type, topic, on_msg, qos)
+        return bucket
+
+    def publisher(self, msg_type: Any, topic: str, qos: Any):
+        with self.lock:
+            return self.node.create_publisher(msg_type, topic, qos)
+
+    def set_parameters(self, node: str, values: dict[str, Any],
+                       timeout: float = 10.0) -> list[tuple[bool, str]]:
+        """Set parameters of ``node`` through its SetParameters service: (ok, reason) each."""
+        from rcl_interfaces.srv import SetParameters
+        from rclpy.parameter import Parameter
+
+        client = self._client(SetParameters, f"{node}/set_parameters", timeout)
+        request = SetParameters.Request(
+            parameters=[Parameter(k, value=v).to_parameter_msg() for k, v in values.items()])
+        result = self._call(client, request, timeout)
+        return [(r.successful, r.reason) for r in result.results]
+
+    def get_parameters(self, node: str, names: Iterable[str], timeout: float = 10.0) -> list:
+        from rcl_interfaces.srv import GetParameters
+        from rclpy.parameter import parameter_value_to_python
+
+        client = self._client(GetParameters, f"{node}/get_parameters", timeout)
+        result = self._call(client, GetParameters.Request(names=list(names)), timeout)
+        return [parameter_value_to_python(v) for v in result.values]
+
+    def trigger(self, service: str, timeout: float = 10.0) -> tuple[bool, str]:
+        from std_srvs.srv import Trigger
+
+        client = self._client(Trigger, service, timeout)
+        result = self._call(client, Trigger.Request(), timeout)
+        return result.success, result.message
+
+    def _client(self, srv_type: Any, name: str, timeout: float):
+        with self.lock:
+            client = self.node.create_client(srv_type, name)
+        if not client.wait_for_service(timeout_sec=timeout):
+            raise TimeoutError(f"service {name} not available within {timeout} s")
+        return client
+
+    def _call(self, client: Any, request: Any, timeout: float) -> Any:
+        future = client.call_async(request)
+        end = time.monotonic() + timeout
+        while not future.done():
+            if time.monotonic() > end:
+                raise TimeoutError(f"no answer from {client.srv_name} within {timeout} s")
+            time.sleep(0.005)
+        return future.result()
+
+    def close(self) -> None:
+        self._stop = True
+        self.thread.join(timeout=2.0)
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self.context.try_shutdown()
+
+    def __enter__(self) -> GraphClient:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def wait_until(predicate: Callable[[], bool], timeout: float, what: str,
+               graph: Graph | None = None, poll: float = 0.02) -> None:
+    """Wait for ``predicate``; raise TimeoutError naming ``what`` (and dead nodes) if it fails."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if predicate():
+            return
+        if graph is not None:
+            graph.check_running()
+        time.sleep(poll)
+    raise TimeoutError(f"timed out after {timeout} s waiting for {what}")

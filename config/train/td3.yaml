@@ -1,0 +1,23 @@
+# TD3 without action noise: what the paper calls "DDPG" (REFERENCE.md): [400, 300] networks,
+# lr0 8e-4, buffer 1 M, batch 256, tau 0.005, 16 envs, 10 M steps.
+algo: td3
+name: td3
+seed: 1
+n_envs: 16
+total_timesteps: 3_000_000
+wall_time_limit_s: 1500
+lr0: 8.0e-4
+env:
+  dt: 0.1
+  mode: fine
+  out_of_bounds_penalty: 200.0
+hyperparams:
+  buffer_size: 1_000_000
+  batch_size: 256
+  tau: 0.005
+  gamma: 0.99
+  learning_starts: 10_000
+  train_freq: 1
+  gradient_steps: 2
+policy_kwargs:
+  net_arch: [400, 300]

@@ -1,0 +1,221 @@
+"""The node graph: real processes of the installed executables over real DDS (isolated domain).
+
+Each test starts the nodes it needs, observes them through a GraphClient and stops them.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+from cdpr_msgs.msg import CableForces, EndEffectorState, TrajectorySetpoint
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+from cdpr_ros.controllers.pid import PIDController, load_gains
+from cdpr_ros.evaluation import run_timed
+from cdpr_ros.graph import Graph, GraphClient, NodeProcess, wait_until
+from cdpr_ros.nodes.common import stamp_to_ns, xyz
+from cdpr_ros.paths import config_dir, policies_dir
+from cdpr_ros.robot import load_robot
+from cdpr_ros.trajectories import make_timed
+
+pytestmark = pytest.mark.ros
+ROBOT = load_robot()
+CIRCLE_START = [0.5, 0.0, 1.0]
+DEEP = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE)  # the test drops nothing
+
+
+@pytest.fixture
+def graph(tmp_path, ros_env):
+    with Graph() as g:
+        g.log_dir = tmp_path  # type: ignore[attr-defined]
+        g.env = ros_env  # type: ignore[attr-defined]
+        yield g
+
+
+@pytest.fixture
+def client():
+    with GraphClient() as c:
+        yield c
+
+
+def node(graph, name, **kwargs) -> NodeProcess:
+    return graph.add(NodeProcess(name, env=graph.env, log_dir=graph.log_dir, **kwargs))
+
+
+def sim_counts(diags: list) -> dict[str, str]:
+    for _, msg in reversed(diags):
+        for status in msg.status:
+            if status.name == "cdpr/sim_node":
+                return {kv.key: kv.value for kv in status.values}
+    return {}
+
+
+def test_every_node_starts_from_its_params_file(graph, client):
+    """Each executable starts with --params-file and -p and serves its parameters."""
+    cfg = config_dir()
+    node(graph, "sim_node", params_file=cfg / "sim_node.yaml", params={"state_rate": 20.0})
+    node(graph, "pid_controller", params_file=cfg / "pid_controller.yaml")
+    node(graph, "policy_controller", params_file=cfg / "policy_controller.yaml")
+    node(graph, "trajectory_publisher", params_file=cfg / "trajectory_publisher.yaml")
+    node(graph, "command_arbiter", params_file=cfg / "command_arbiter.yaml")
+    expect = {"sim_node": ("state_rate", 20.0), "pid_controller": ("control_rate", 10.0),
+              "policy_controller": ("policy", "trpo"),
+              "trajectory_publisher": ("trajectory", "circle"),
+              "command_arbiter": ("active_controller", "pid")}
+    for name, (param, value) in expect.items():
+        assert client.get_parameters(name, [param], timeout=30.0) == [value]
+    graph.check_running()
+
+
+def pid_graph(graph, rate=10.0, lockstep=False, extra_sim=None):
+    sim = {"initial_position": CIRCLE_START, "lockstep": lockstep, "control_period": 1 / rate,
+           "expected_command_period": 1 / rate, "marker_rate": 0.0, **(extra_sim or {})}
+    node(graph, "sim_node", params=sim)
+    ctrl = {"control_rate": rate}
+    traj = {"trajectory": "circle", "mode": "timed", "running": False}
+    if lockstep:
+        ctrl.update(trigger="state", use_sim_time=True)
+        traj.update(sync_to_state=True, use_sim_time=True)
+    node(graph, "pid_controller", params=ctrl)
+    node(graph, "trajectory_publisher", params=traj)
+
+
+def test_lockstep_graph_reproduces_offline_evaluation(graph, client):
+    """Lockstep: every state of the graph run equals the offline run to 1e-9 m."""
+    states = client.collect(EndEffectorState, "cdpr/state", DEEP)
+    pid_graph(graph, lockstep=True)
+    wait_until(lambda: len(states) > 0, 30, "first state", graph)
+    ok = client.set_parameters("trajectory_publisher", {"running": True})
+    assert ok == [(True, "")]
+    traj = make_timed("circle")
+    offline = run_timed(PIDController(ROBOT, load_gains(None, 0.1)), ROBOT, traj, dt=0.1)
+    n = len(offline.times)
+    t_start = time.monotonic()
+    wait_until(lambda: max((stamp_to_ns(m.header.stamp) for _, m in states), default=0)
+               >= (n - 1) * 10**8 + 10**8 * 2, 60, "13 s of lockstep", graph)
+    wall = time.monotonic() - t_start
+    by_stamp = {stamp_to_ns(m.header.stamp): xyz(m.position) for _, m in states}
+    got = np.array([by_stamp[k * 10**8] for k in range(n)])  # sim time starts at 0
+    np.testing.assert_allclose(got, offline.positions, rtol=0, atol=1e-9)
+    assert wall < 13.0  # faster than real time
+
+
+def timed_rms(states, commands, setpoints, traj, duration):
+    """RMS of |p - p_ref| at the control instants (the stamps of the commands sent)."""
+    by_stamp = {stamp_to_ns(m.header.stamp): xyz(m.position) for _, m in states}
+    t0 = stamp_to_ns(setpoints[0][1].header.stamp)
+    errors = []
+    window = [c for _, c in commands
+              if t0 <= stamp_to_ns(c.header.stamp) <= t0 + duration * 1e9]
+    assert len(window) >= 0.95 * duration * 10  # the controller kept its rate
+    for cmd in window:
+        stamp = stamp_to_ns(cmd.header.stamp)
+        if stamp in by_stamp:
+            ref = traj.sample((stamp - t0) * 1e-9).position
+            errors.append(np.linalg.norm(by_stamp[stamp] - ref))
+    # a loaded test machine may drop some states on the test's own subscriber
+    assert len(errors) > 0.8 * len(window)
+    return float(np.sqrt(np.mean(np.square(errors))))
+
+
+def test_real_time_graph_matches_offline_evaluation(graph, client):
+    states = client.collect(EndEffectorState, "cdpr/state", DEEP)
+    commands = client.collect(CableForces, "cdpr/cable_forces", DEEP)
+    setpoints = client.collect(TrajectorySetpoint, "cdpr/setpoint", DEEP)
+    pid_graph(graph)
+    wait_until(lambda: len(commands) > 5, 30, "first commands", graph)
+    assert client.set_parameters("trajectory_publisher", {"running": True}) == [(True, "")]
+    traj = make_timed("circle")
+    duration = traj.duration + 2.0
+    wait_until(lambda: len(setpoints) > 0, 10, "setpoints", graph)
+    time.sleep(duration + 0.5)
+    graph.check_running()
+    offline = run_timed(PIDController(ROBOT, load_gains(None, 0.1)), ROBOT, traj, dt=0.1)
+    live = timed_rms(states, commands, setpoints, traj, duration)
+    assert abs(live - offline.rms) <= max(0.1 * offline.rms, 0.001), (live, offline.rms)
+
+
+def test_control_rate_changes_at_runtime(graph, client):
+    commands = client.collect(CableForces, "cdpr/cable_forces", DEEP)
+    pid_graph(graph, rate=10.0)
+    wait_until(lambda: len(commands) > 3, 30, "first commands", graph)
+
+    def rate_over(seconds: float) -> float:
+        start = len(commands)
+        time.sleep(seconds)
+        times = [t for t, _ in commands[start:]]
+        return (len(times) - 1) / (times[-1] - times[0])
+
+    assert rate_over(2.0) == pytest.approx(10.0, rel=0.1)
+    assert client.set_parameters("pid_controller", {"control_rate": 25.0}) == [(True, "")]
+    time.sleep(0.3)
+    assert rate_over(2.0) == pytest.approx(25.0, rel=0.1)
+    ok, reason = client.set_parameters("pid_controller", {"control_rate": 5000.0})[0]
+    assert not ok and "range" in reason.lower()
+
+
+def test_malformed_commands_never_reach_the_plant(graph, client):
+    states = client.collect(EndEffectorState, "cdpr/state", DEEP)
+    diags = client.collect(DiagnosticArray, "/diagnostics", DEEP)
+    node(graph, "sim_node", params={"initial_position": CIRCLE_START, "marker_rate": 0.0})
+    pub = client.publisher(CableForces, "cdpr/cable_forces", DEEP)
+    wait_until(lambda: pub.get_subscription_count() > 0 and len(states) > 0, 30, "sim", graph)
+    bad = [[float("nan"), 1.0, 1.0, 1.0], [1.0, float("inf"), 1.0, 1.0], [1.0, 2.0, 3.0],
+           [1.0] * 5, []]
+    for tensions in bad:
+        pub.publish(CableForces(tensions=tensions, controller="fuzz"))
+    pub.publish(CableForces(tensions=[20.0, -3.0, 5.0, 5.0], controller="fuzz"))
+    wait_until(lambda: sim_counts(diags).get("rejected") == "5", 10, "5 rejections", graph)
+    assert sim_counts(diags)["clipped"] == "1"
+    count = len(states)
+    time.sleep(0.3)
+    assert len(states) > count  # still running
+    applied = np.array([list(m.tensions) for _, m in states])
+    assert np.all(np.isfinite(applied)) and applied.shape[1] == 4
+    assert np.all((applied >= 0) & (applied <= 15))
+    assert any(np.allclose(row, [15.0, 0.0, 5.0, 5.0]) for row in applied)
+
+
+def test_runtime_controller_swap(graph, client):
+    """pid -> trpo -> trpo_b (policy <-> policy) -> pid through command_arbiter's parameter:
+    measured at the sim, no period without a command and nothing from the old controller
+    after a switch; invalid values are rejected and change nothing."""
+    commands = client.collect(CableForces, "cdpr/cable_forces", DEEP)
+    diags = client.collect(DiagnosticArray, "/diagnostics", DEEP)
+    node(graph, "sim_node", params={"initial_position": CIRCLE_START, "marker_rate": 0.0,
+                                    "expected_command_period": 0.1})
+    node(graph, "trajectory_publisher", params={"trajectory": "hold", "goal": CIRCLE_START})
+    node(graph, "pid_controller", params={"output_topic": "cdpr/pid/cable_forces"})
+    trpo_zip = str(policies_dir() / "trpo.zip")
+    for name in ("trpo", "trpo_b"):
+        node(graph, "policy_controller", node_name=name,
+             params={"output_topic": f"cdpr/{name}/cable_forces", "controller_name": name,
+                     "policy": trpo_zip})
+    node(graph, "command_arbiter", params={"controllers": ["pid", "trpo", "trpo_b"],
+                                           "active_controller": "pid"})
+    wait_until(lambda: len(commands) > 10, 40, "forwarded commands", graph)
+    for target in ("trpo", "trpo_b", "pid"):
+        deadline = time.monotonic() + 20
+        while True:  # wait until the incoming controller publishes
+            result = client.set_parameters("command_arbiter", {"active_controller": target})
+            if result[0][0] or time.monotonic() > deadline:
+                break
+            time.sleep(0.2)
+        assert result == [(True, "")], result
+        time.sleep(1.5)
+        ok, reason = client.set_parameters("command_arbiter", {"active_controller": "nope"})[0]
+        assert not ok and "unknown controller" in reason
+    assert client.get_parameters("command_arbiter", ["active_controller"]) == ["pid"]
+    ok, reason = client.set_parameters("trpo", {"policy": "no_such_policy"})[0]
+    assert not ok and "no policy named" in reason
+    time.sleep(1.2)
+    graph.check_running()
+    sources = [m.controller for _, m in commands]
+    switches = [(a, b) for a, b in zip(sources, sources[1:], strict=False) if a != b]
+    assert switches == [("pid", "trpo"), ("trpo", "trpo_b"), ("trpo_b", "pid")]
+    # gaps are counted by the sim itself: commands further apart than 1.5 control periods
+    assert sim_counts(diags)["gaps"] == "0"
+    assert int(sim_counts(diags)["commands"]) >= len(commands) - 10
