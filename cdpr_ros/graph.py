@@ -132,9 +132,12 @@ class GraphClient:
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.parameter import Parameter
+        from rclpy.signals import SignalHandlerOptions
 
         self.context = rclpy.Context()
-        rclpy.init(context=self.context)
+        # No rclpy signal handlers: Ctrl-C must reach the caller as KeyboardInterrupt so that
+        # it can stop the graph's processes.
+        rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
         self.node = rclpy.create_node(name, context=self.context)
         if use_sim_time:
             self.node.set_parameters([Parameter("use_sim_time", value=True)])

@@ -222,7 +222,7 @@ class SimNode(Node):
         now_wall = time.monotonic()
         if (self.expected_period > 0 and self._last_arrival is not None
                 and now_wall - self._last_arrival > 1.5 * self.expected_period):
-            self.counts["gaps"] += 1
+            self._count_gap()
         self._last_arrival = now_wall
         self._integrate_to(self.get_clock().now().nanoseconds)
         self.command = tensions
@@ -262,7 +262,7 @@ class SimNode(Node):
                 self.publish_state(self.sim_ns)
             return
         if waited > self.timeout:
-            self.counts["gaps"] += 1
+            self._count_gap()
             self.get_logger().warning(
                 f"no command for t={self.sim_ns * 1e-9:.3f} s within {self.timeout} s: holding "
                 f"the last one ({self.counts['gaps']} gaps)", throttle_duration_sec=1.0)
@@ -313,6 +313,11 @@ class SimNode(Node):
             m.header.stamp = stamp
             m.header.frame_id = self.frame_id
         self.marker_pub.publish(MarkerArray(markers=[cables, effector, exits]))
+
+    def _count_gap(self) -> None:
+        """A control period without a fresh command: count it and report at once."""
+        self.counts["gaps"] += 1
+        self._publish_diagnostics()
 
     def _publish_diagnostics(self) -> None:
         status = DiagnosticStatus(level=DiagnosticStatus.OK, name="cdpr/sim_node",

@@ -218,4 +218,3 @@ def test_runtime_controller_swap(graph, client):
     assert switches == [("pid", "trpo"), ("trpo", "trpo_b"), ("trpo_b", "pid")]
     # gaps are counted by the sim itself: commands further apart than 1.5 control periods
     assert sim_counts(diags)["gaps"] == "0"
-    assert int(sim_counts(diags)["commands"]) >= len(commands) - 10

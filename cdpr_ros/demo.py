@@ -1,0 +1,250 @@
+"""``make demo``: the whole simulated graph as separate processes, one run, one report.
+
+Starts sim_node, pid_controller, policy_controller, trajectory_publisher and command_arbiter
+(installed executables, ``config/demo.yaml``), then drives segments through ROS parameters:
+PID on the circle, a runtime swap to the RL policy on the circle, then PID on a spiral.
+Prints a per-segment table and writes ``<out>/summary.json`` and ``<out>/tracking.png``.
+Ctrl-C (or SIGTERM) stops every node; nothing is left running.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cdpr_ros.graph import Graph, GraphClient, NodeProcess, wait_until
+from cdpr_ros.paths import config_dir
+from cdpr_ros.trajectories import DEFAULT_PERIODS, make_timed
+
+
+@dataclass
+class Segment:
+    controller: str
+    trajectory: str
+    period: float
+
+
+def default_segments(policy: str, duration: float) -> list[Segment]:
+    """PID circle, policy circle, PID spiral 2, with periods scaled to ``duration`` seconds."""
+    base = [Segment("pid", "circle", DEFAULT_PERIODS["circle"]),
+            Segment(policy, "circle", DEFAULT_PERIODS["circle"]),
+            Segment("pid", "spiral2", DEFAULT_PERIODS["spiral2"])]
+    overhead = 4.0  # per segment: 2 s of ramps + 2 s of settling
+    scale = max(0.2, (duration - overhead * len(base)) / sum(s.period for s in base))
+    return [Segment(s.controller, s.trajectory, round(s.period * scale, 2)) for s in base]
+
+
+def gap_count(diagnostics: list[tuple[float, Any]], before: float) -> int:
+    """The sim's gap counter as last reported before ``before`` (monotonic s). The sim reports
+    at once on every gap, so the counter is exact at segment boundaries."""
+    count = 0
+    for t, msg in diagnostics:
+        if t >= before:
+            break
+        for status in msg.status:
+            if status.name == "cdpr/sim_node":
+                count = int({kv.key: kv.value for kv in status.values}["gaps"])
+    return count
+
+
+def segment_metrics(seg: Segment, t0: int, end: float, states: dict[int, np.ndarray],
+                    commands: list[tuple[float, Any]], diagnostics: list[tuple[float, Any]],
+                    rate: float) -> dict:
+    """Over the commands computed from states stamped from ``t0`` (ROS time, ns) on and
+    received before ``end`` (monotonic s, the next request): timed RMS / max at those control
+    instants, their count, and the gaps the sim counted meanwhile (control periods the robot
+    went without a fresh command: commands more than 1.5 periods apart at the robot)."""
+    from cdpr_ros.nodes.common import stamp_to_ns
+
+    traj = make_timed(seg.trajectory, period=seg.period)
+    inside = [(t, m) for t, m in commands if stamp_to_ns(m.header.stamp) >= t0 and t < end]
+    errors, actual, refs, times = [], [], [], []
+    for _, m in inside:
+        stamp = stamp_to_ns(m.header.stamp)
+        if stamp in states:
+            ref = traj.sample((stamp - t0) * 1e-9).position
+            errors.append(float(np.linalg.norm(states[stamp] - ref)))
+            actual.append(states[stamp])
+            refs.append(ref)
+            times.append((stamp - t0) * 1e-9)
+    start = inside[0][0] if inside else end
+    gaps = int(gap_count(diagnostics, end)) - int(gap_count(diagnostics, start))
+    sources = sorted({m.controller for _, m in inside})
+    return {
+        "controller": seg.controller, "trajectory": seg.trajectory, "period_s": seg.period,
+        "control_rate_hz": rate,
+        "rms_m": float(np.sqrt(np.mean(np.square(errors)))) if errors else None,
+        "max_m": float(np.max(errors)) if errors else None,
+        "commands": len(inside), "gaps": gaps, "sources": sources,
+        "_plot": {"times": times, "errors": errors, "actual": actual, "refs": refs},
+    }
+
+
+def sim_counters(diagnostics: list[tuple[float, Any]]) -> dict[str, str]:
+    """The sim's own last report: commands, rejected, clipped, gaps (whole run)."""
+    for _, msg in reversed(diagnostics):
+        for status in msg.status:
+            if status.name == "cdpr/sim_node":
+                return {kv.key: kv.value for kv in status.values}
+    return {}
+
+
+def plot(path: Path, rows: list[dict]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, len(rows), figsize=(4.2 * len(rows), 7.5), squeeze=False)
+    for i, row in enumerate(rows):
+        data = row["_plot"]
+        if not data["errors"]:
+            continue
+        ref, act = np.array(data["refs"]), np.array(data["actual"])
+        ax = axes[0, i]
+        ax.plot(ref[:, 0], ref[:, 1], "k--", lw=1, label="reference")
+        ax.plot(act[:, 0], act[:, 1], lw=1, label="robot")
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_title(f"{row['controller']} / {row['trajectory']}")
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+        ax.legend(fontsize=8)
+        ax.grid(True)
+        ax = axes[1, i]
+        ax.plot(data["times"], np.array(data["errors"]) * 1000)
+        ax.set_xlabel("time in segment (s)")
+        ax.set_ylabel("|p - p_ref| (mm)")
+        ax.grid(True)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def run(args: argparse.Namespace) -> int:
+    from cdpr_msgs.msg import CableForces, EndEffectorState, TrajectorySetpoint
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    from cdpr_ros.nodes.common import stamp_to_ns, xyz
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    params = config_dir() / "demo.yaml"
+    segments = default_segments(args.policy, args.duration)
+    deep = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE)
+    rate = args.rate
+    print(f"cdpr_ros demo: {len(segments)} segments, about {args.duration:.0f} s; logs in {out}")
+    with GraphClient("cdpr_demo") as client, Graph() as graph:
+        states_raw = client.collect(EndEffectorState, "cdpr/state", deep)
+        commands = client.collect(CableForces, "cdpr/cable_forces", deep)
+        setpoints = client.collect(TrajectorySetpoint, "cdpr/setpoint", deep)
+        diagnostics = client.collect(DiagnosticArray, "/diagnostics", deep)
+        common = {"params_file": params, "log_dir": out / "logs"}
+        graph.add(NodeProcess("sim_node", **common))
+        graph.add(NodeProcess("pid_controller", params={"control_rate": rate}, **common))
+        graph.add(NodeProcess("policy_controller", node_name=args.policy,
+                              params={"policy": args.policy, "controller_name": args.policy,
+                                      "output_topic": f"cdpr/{args.policy}/cable_forces",
+                                      "control_rate": rate}, **common))
+        graph.add(NodeProcess("trajectory_publisher", **common))
+        graph.add(NodeProcess("command_arbiter",
+                              params={"controllers": ["pid", args.policy]}, **common))
+        wait_until(lambda: len(commands) > 5 and len(states_raw) > 5, 60, "the graph to come up",
+                   graph)
+        print("graph up: sim_node, pid_controller, policy_controller "
+              f"({args.policy}), trajectory_publisher, command_arbiter")
+        starts: list[int] = []
+        ends: list[float] = []
+        settle = 2.0
+        for seg in segments:
+            start = make_timed(seg.trajectory, period=seg.period).start
+            if np.linalg.norm(xyz(states_raw[-1][1].position) - start) > 0.02:
+                # move to where the segment starts (not scored), with PID
+                client.set_parameters("command_arbiter", {"active_controller": "pid"})
+                client.set_parameters("trajectory_publisher", {
+                    "trajectory": "point", "goal": start.tolist(), "period": 3.0,
+                    "running": True})
+                print(f"  {'pid':>12} to the start of {seg.trajectory} (3.0 s, not scored)")
+                time.sleep(3.5)
+            result = client.set_parameters("command_arbiter", {"active_controller":
+                                                                seg.controller})
+            if not result[0][0]:
+                raise RuntimeError(f"switch to {seg.controller} refused: {result[0][1]}")
+            before = setpoints[-1][1].segment if setpoints else -1
+            result = client.set_parameters("trajectory_publisher", {
+                "trajectory": seg.trajectory, "period": seg.period, "running": True})
+            if not all(ok for ok, _ in result):
+                raise RuntimeError(f"trajectory {seg.trajectory} refused: {result}")
+
+            def first_new(b=before, name=seg.trajectory):
+                return next((m for _, m in reversed(setpoints)
+                             if m.segment > b and m.trajectory == name and m.index == 0), None)
+
+            wait_until(lambda: first_new() is not None, 10, "the new setpoints", graph)
+            starts.append(stamp_to_ns(first_new().header.stamp))
+            length = make_timed(seg.trajectory, period=seg.period).duration + settle
+            print(f"  {seg.controller:>12} on {seg.trajectory:<8} ({length:.1f} s)", flush=True)
+            end = time.monotonic() + length
+            while time.monotonic() < end:
+                graph.check_running()
+                time.sleep(0.1)
+            # the segment ends before the next request: what follows belongs to the next one
+            ends.append(time.monotonic())
+        time.sleep(0.3)
+    states = {stamp_to_ns(m.header.stamp): xyz(m.position) for _, m in states_raw}
+    rows = [segment_metrics(seg, t0, t1, states, commands, diagnostics, rate)
+            for seg, t0, t1 in zip(segments, starts, ends, strict=True)]
+    print()
+    print(f"| {'controller':<12} | {'trajectory':<10} | rate (Hz) | RMS (mm) | max (mm) | "
+          f"commands | gaps |")
+    print("|" + "---|" * 7)
+    for r in rows:
+        rms = "-" if r["rms_m"] is None else f"{r['rms_m'] * 1000:.2f}"
+        mx = "-" if r["max_m"] is None else f"{r['max_m'] * 1000:.2f}"
+        print(f"| {r['controller']:<12} | {r['trajectory']:<10} | {r['control_rate_hz']:9.1f} | "
+              f"{rms:>8} | {mx:>8} | {r['commands']:8d} | {r['gaps']:4d} |")
+    plot(out / "tracking.png", rows)
+    summary = {"segments": [{k: v for k, v in r.items() if not k.startswith("_")}
+                            for r in rows],
+               "sim_node": sim_counters(diagnostics)}
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    sim = summary["sim_node"]
+    print(f"\nsim_node over the whole run: {sim.get('commands')} commands, "
+          f"{sim.get('gaps')} gaps, {sim.get('rejected')} rejected, {sim.get('clipped')} clipped")
+    print(f"wrote {out / 'summary.json'} and {out / 'tracking.png'}")
+    return 0
+
+
+def _interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="cdpr-demo", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--duration", type=float, default=60.0, help="about this long, s")
+    parser.add_argument("--policy", default="trpo", help="policy for the swap segment")
+    parser.add_argument("--rate", type=float, default=10.0, help="control rate, Hz")
+    parser.add_argument("--out", default="runs/latest", help="output folder")
+    args = parser.parse_args(argv)
+    signal.signal(signal.SIGTERM, _interrupt)
+    try:
+        return run(args)
+    except KeyboardInterrupt:
+        print("\ninterrupted: all nodes stopped", file=sys.stderr)
+        return 130
+    except (RuntimeError, TimeoutError, FileNotFoundError) as exc:
+        print(f"demo failed: {exc}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
