@@ -19,13 +19,14 @@ STAMP_DEPS := $(VENV)/.stamp-deps
 STAMP_DEV := $(VENV)/.stamp-develop
 STAMP_MSGS := $(VENV)/.stamp-msgs
 
-.PHONY: help setup demo test lint pytest clean distclean
+.PHONY: help setup demo test lint pytest bench clean distclean
 
 help:
 	@echo "make demo   - run the simulated robot graph"
 	@echo "make test   - lint + tests"
 	@echo "make setup  - only create/update $(VENV) and build cdpr_msgs"
 	@echo "make lint   - ruff check"
+	@echo "make bench  - speed benchmarks (policy inference, env throughput)"
 	@echo "make clean  - remove build outputs (keeps $(VENV)); distclean also removes $(VENV)"
 
 setup: $(STAMP_DEPS) $(STAMP_DEV) $(STAMP_MSGS)
@@ -56,6 +57,10 @@ demo: setup
 	export ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-$$(( $$$$ % 100 + 1 ))}; \
 	export ROS_LOG_DIR=$${ROS_LOG_DIR:-$$(mktemp -d -t cdpr-demo-log.XXXXXX)}; \
 	$(VPY) -m cdpr_ros.demo
+
+# Speed figures (medians and ratios measured in one run); not part of the tests.
+bench: setup
+	$(VPY) -m bench
 
 lint: $(STAMP_DEPS)
 	$(VENV)/bin/ruff check $(LINT_PATHS)

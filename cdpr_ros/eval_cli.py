@@ -13,6 +13,7 @@ from typing import Any
 
 from cdpr_ros.controllers.base import Controller
 from cdpr_ros.controllers.pid import PIDController, load_gains
+from cdpr_ros.dynamics import Realism
 from cdpr_ros.evaluation import run_timed, run_waypoints
 from cdpr_ros.manifest import PolicyError
 from cdpr_ros.paths import config_dir
@@ -37,12 +38,17 @@ def make_controller(name: str, robot: RobotDescription, dt: float,
 def evaluate(controllers: list[str], trajectories: list[str], protocol: str, dt: float,
              mode: str, robot: RobotDescription, gains: Path | None = None,
              points: int | None = None, budget_s: float | None = None,
-             periods: dict[str, float] | None = None) -> tuple[dict, list[dict]]:
-    """Run every controller on every trajectory; returns the table and the raw runs."""
+             periods: dict[str, float] | None = None,
+             realism: Realism | None = None) -> tuple[dict, list[dict]]:
+    """Run every controller on every trajectory; returns the table and the raw runs.
+
+    ``budget_s`` is the waypoint protocol's time per waypoint in seconds (default 32 steps),
+    so a sweep over ``dt`` keeps the same time budget.
+    """
     rows: list[dict[str, Any]] = []
     runs: list[dict[str, Any]] = []
     steps = 32 if budget_s is None else max(1, int(round(budget_s / dt)))
-    config = TaskConfig(dt=dt, mode=mode, max_steps=steps)
+    config = TaskConfig(dt=dt, mode=mode, max_steps=steps, realism=realism or Realism())
     for traj in trajectories:
         for name in controllers:
             ctrl = make_controller(name, robot, dt, gains)
@@ -56,7 +62,7 @@ def evaluate(controllers: list[str], trajectories: list[str], protocol: str, dt:
             else:
                 period = (periods or DEFAULT_PERIODS)[traj]
                 timed = make_timed(traj, period=period)
-                res = run_timed(ctrl, robot, timed, dt, mode)
+                res = run_timed(ctrl, robot, timed, dt, mode, realism=realism)
                 row = {"controller": name, "trajectory": traj, "period_s": period,
                        **res.summary()}
                 runs.append({"label": name, "trajectory": traj, "reference": res.references,
@@ -133,6 +139,10 @@ def build_parser() -> argparse.ArgumentParser:
     table.add_argument("--out", type=Path, default=Path("results"))
     table.add_argument("--no-plots", action="store_true")
     table.set_defaults(func=_cmd_table)
+
+    from cdpr_ros.results import add_results_commands
+
+    add_results_commands(sub)
     return parser
 
 

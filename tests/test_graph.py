@@ -218,3 +218,33 @@ def test_runtime_controller_swap(graph, client):
     assert switches == [("pid", "trpo"), ("trpo", "trpo_b"), ("trpo_b", "pid")]
     # gaps are counted by the sim itself: commands further apart than 1.5 control periods
     assert sim_counts(diags)["gaps"] == "0"
+
+
+def test_lockstep_waypoint_mode_reproduces_the_paper_protocol(graph, client):
+    """Waypoint mode in lockstep follows run_waypoints step for step (paper's protocol)."""
+    from cdpr_ros.evaluation import run_waypoints
+    from cdpr_ros.trajectories import waypoints
+
+    states = client.collect(EndEffectorState, "cdpr/state", DEEP)
+    setpoints = client.collect(TrajectorySetpoint, "cdpr/setpoint", DEEP)
+    node(graph, "sim_node", params={"initial_position": CIRCLE_START, "lockstep": True,
+                                    "control_period": 0.1, "marker_rate": 0.0})
+    node(graph, "pid_controller", params={"trigger": "state", "use_sim_time": True})
+    node(graph, "trajectory_publisher", params={
+        "trajectory": "circle", "mode": "waypoint", "running": False, "sync_to_state": True,
+        "use_sim_time": True})
+    wait_until(lambda: len(states) > 0, 30, "first state", graph)
+    assert client.set_parameters("trajectory_publisher", {"running": True}) == [(True, "")]
+    pts = waypoints("circle")
+    offline = run_waypoints(PIDController(ROBOT, load_gains(None, 0.1)), ROBOT, pts)
+    n = offline.steps
+    wait_until(lambda: any(m.final for _, m in setpoints) and max(
+        stamp_to_ns(m.header.stamp) for _, m in states) >= n * 10**8, 60, "the last waypoint",
+        graph)
+    by_stamp = {stamp_to_ns(m.header.stamp): xyz(m.position) for _, m in states}
+    got = np.array([by_stamp[k * 10**8] for k in range(n + 1)])
+    np.testing.assert_allclose(got, offline.positions, rtol=0, atol=1e-9)
+    # the waypoint index advanced exactly where the offline protocol moved on
+    index_at = {stamp_to_ns(m.header.stamp): m.index for _, m in setpoints}
+    switches = [k for k in range(1, n) if index_at.get(k * 10**8) != index_at.get((k - 1) * 10**8)]
+    assert len(switches) == len(pts) - 2

@@ -1,0 +1,1 @@
+"""Benchmarks (``make bench``): speed figures as medians and ratios measured in one run."""

@@ -1,0 +1,104 @@
+"""``python -m bench``: policy inference and environment throughput on this machine.
+
+Prints medians over repeats and the ratios between the variants measured in this same run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+
+def median_time(fn: Callable[[], object], number: int, repeat: int) -> float:
+    """Median over ``repeat`` runs of the mean time of one call (s)."""
+    samples = []
+    for _ in range(repeat):
+        start = time.perf_counter()
+        for _ in range(number):
+            fn()
+        samples.append((time.perf_counter() - start) / number)
+    return statistics.median(samples)
+
+
+def bench_policy(name: str, repeat: int) -> dict:
+    from cdpr_ros.controllers.policy import FastPolicy, load_policy
+    from cdpr_ros.robot import load_robot
+    from cdpr_ros.task import CDPRTask
+
+    model, _ = load_policy(name)
+    fast = FastPolicy(model)
+    obs = CDPRTask(load_robot(), n=1, seed=0).reset()[0]
+    predict = median_time(lambda: model.predict(obs, deterministic=True), 200, repeat)
+    numpy_path = median_time(lambda: fast(obs), 2000, repeat)
+    return {"policy": name, "predict_us": predict * 1e6, "fast_us": numpy_path * 1e6,
+            "speedup": predict / numpy_path}
+
+
+def bench_env(repeat: int) -> dict:
+    from cdpr_ros.env import CDPREnv, CDPRVecEnv
+
+    env = CDPREnv()
+    env.reset(seed=0)
+    action = np.zeros(4, dtype=np.float32)
+
+    def single():
+        _, _, term, trunc, _ = env.step(action)
+        if term or trunc:
+            env.reset()
+
+    out = {"single_steps_per_s": 1.0 / median_time(single, 500, repeat)}
+    for n in (16, 512):
+        vec = CDPRVecEnv(n, seed=0)
+        vec.reset()
+        actions = np.zeros((n, 4), dtype=np.float32)
+        out[f"vec{n}_steps_per_s"] = n / median_time(lambda v=vec, a=actions: v.step(a), 20,
+                                                     repeat)
+    paper = CDPREnv(mode="paper")
+    paper.reset(seed=0)
+
+    def paper_step():
+        _, _, term, trunc, _ = paper.step(action)
+        if term or trunc:
+            paper.reset()
+
+    out["paper_mode_single_steps_per_s"] = 1.0 / median_time(paper_step, 2000, repeat)
+    out["vec512_over_single"] = out["vec512_steps_per_s"] / out["single_steps_per_s"]
+    return out
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(prog="python -m bench", description=__doc__)
+    parser.add_argument("--repeat", type=int, default=7)
+    parser.add_argument("--json", help="also write the figures here")
+    args = parser.parse_args()
+    import torch
+
+    torch.set_num_threads(1)
+    from cdpr_ros.manifest import read_manifest
+
+    results = {"policies": [bench_policy(n, args.repeat)
+                            for n in sorted(read_manifest()["policies"])],
+               "env": bench_env(args.repeat)}
+    print(f"policy inference, one observation (median of {args.repeat}):")
+    for r in results["policies"]:
+        print(f"  {r['policy']:<13} SB3 predict {r['predict_us']:7.1f} us   "
+              f"FastPolicy {r['fast_us']:6.1f} us   x{r['speedup']:.1f}")
+    env = results["env"]
+    print("environment steps per second (dt = 0.1 s, fine physics, 1 ms sub-steps):")
+    print(f"  single env {env['single_steps_per_s']:9.0f}   VecEnv(16) "
+          f"{env['vec16_steps_per_s']:9.0f}   VecEnv(512) {env['vec512_steps_per_s']:9.0f}"
+          f"   (x{env['vec512_over_single']:.0f} over single)")
+    print(f"  paper mode (Euler at dt), single env {env['paper_mode_single_steps_per_s']:9.0f}")
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(results, fh, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
