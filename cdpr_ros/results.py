@@ -146,12 +146,35 @@ def robustness(out: Path, controllers: list[str], mode: str) -> dict:
     return result
 
 
+def policy_metrics(out: Path, controllers: list[str], mode: str) -> dict:
+    """Write each shipped policy's metrics into the manifest, with test thresholds (5 % and
+    0.5 mm over what was measured) that ``tests/test_policies.py`` holds the zips to."""
+    from cdpr_ros.manifest import write_manifest
+    from cdpr_ros.paths import policies_dir
+
+    robot = load_robot()
+    data = read_manifest()
+    names = [c for c in controllers if c in data["policies"]]
+    for name in names:
+        waypoint, _ = _evaluate([name], list(TRAJECTORIES), "waypoint", 0.1, mode, robot)
+        timed, _ = _evaluate([name], ["circle"], "timed", 0.1, mode, robot)
+        metrics = {f"waypoint_{r['trajectory']}_rms_m": round(r["rms_m"], 6)
+                   for r in waypoint["rows"]}
+        metrics["timed_circle_rms_m"] = round(timed["rows"][0]["rms_m"], 6)
+        entry = data["policies"][name]
+        entry["metrics"] = metrics
+        entry["thresholds"] = {k: round(v * 1.05 + 0.0005, 6) for k, v in metrics.items()}
+        print(f"{name}: {metrics}")
+    write_manifest(policies_dir(), data)
+    return data
+
+
 def _cmd(args: argparse.Namespace) -> int:
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
     controllers = available_controllers(args.controllers)
     jobs = {"paper": paper_table, "tracking": tracking_table, "sweep": dt_sweep,
-            "robustness": robustness}
+            "robustness": robustness, "metrics": policy_metrics}
     names = list(jobs) if args.command == "all" else [args.command]
     for name in names:
         print(f"== {name}: {', '.join(controllers)}", flush=True)
@@ -167,6 +190,7 @@ def add_results_commands(sub: argparse._SubParsersAction) -> None:
              "tracking": "timed tracking table at 10 Hz",
              "sweep": "dt sweep with a fixed time budget (PID re-tuned per dt)",
              "robustness": "Table 1 under mass error, sensor noise and delay",
+             "metrics": "write each shipped policy's metrics and thresholds into the manifest",
              "all": "all of the above"}
     for name, text in helps.items():
         cmd = sub.add_parser(name, help=text)

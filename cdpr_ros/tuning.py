@@ -39,8 +39,15 @@ def tuning_cost(robot: RobotDescription, gains: PIDGains, dt: float, mode: str =
 def tune_pid(robot: RobotDescription, dt: float, mode: str = "fine",
              start: PIDGains | None = None, max_evals: int = 80,
              budget_s: float = 3.2) -> tuple[PIDGains, float]:
-    """Nelder-Mead over log(Kp, Ki, Kd); returns the best gains and their tuning cost."""
-    base = start or PIDGains(kp=30.0, ki=8.0, kd=10.0)
+    """Nelder-Mead over log(Kp, Ki, Kd); returns the best gains and their tuning cost.
+
+    The default start scales with ``dt`` so that it is stable in discrete time (a double
+    integrator under PD needs roughly Kp dt^2 / m and Kd dt / m below 1): Kp = 0.3 m / dt^2,
+    Kd = 0.8 m / dt, Ki = Kp / 3, capped at the gains that suit dt = 0.1 s.
+    """
+    m = robot.mass
+    kp0 = min(30.0, 0.3 * m / dt**2)
+    base = start or PIDGains(kp=kp0, ki=kp0 / 3.0, kd=min(10.0, 0.8 * m / dt))
 
     def gains_of(x: np.ndarray) -> PIDGains:
         kp, ki, kd = np.exp(np.clip(x, -6.0, 7.0))

@@ -125,6 +125,7 @@ def test_real_time_graph_matches_offline_evaluation(graph, client):
     states = client.collect(EndEffectorState, "cdpr/state", DEEP)
     commands = client.collect(CableForces, "cdpr/cable_forces", DEEP)
     setpoints = client.collect(TrajectorySetpoint, "cdpr/setpoint", DEEP)
+    diags = client.collect(DiagnosticArray, "/diagnostics", DEEP)
     pid_graph(graph)
     wait_until(lambda: len(commands) > 5, 30, "first commands", graph)
     assert client.set_parameters("trajectory_publisher", {"running": True}) == [(True, "")]
@@ -135,6 +136,8 @@ def test_real_time_graph_matches_offline_evaluation(graph, client):
     graph.check_running()
     offline = run_timed(PIDController(ROBOT, load_gains(None, 0.1)), ROBOT, traj, dt=0.1)
     live = timed_rms(states, commands, setpoints, traj, duration)
+    # a starved sim (a heavily loaded machine) shows as gaps: say so rather than just fail
+    assert sim_counts(diags).get("gaps") == "0", f"the sim counted gaps: {sim_counts(diags)}"
     assert abs(live - offline.rms) <= max(0.1 * offline.rms, 0.001), (live, offline.rms)
 
 

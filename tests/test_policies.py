@@ -96,3 +96,18 @@ def test_broken_manifest_is_refused(policy_copy):
     (policy_copy / "manifest.json").write_text("{not json")
     with pytest.raises(PolicyError, match="not valid JSON"):
         load_policy("trpo", policy_copy)
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_shipped_policy_meets_its_manifest_thresholds(name):
+    """The circle in both protocols (the spirals' figures are in the manifest too)."""
+    from cdpr_ros.evaluation import run_timed, run_waypoints
+    from cdpr_ros.trajectories import make_timed, waypoints
+
+    entry = read_manifest()["policies"][name]
+    thresholds = entry["thresholds"]
+    controller = PolicyController.from_name(ROBOT, name)
+    wp = run_waypoints(controller, ROBOT, waypoints("circle"))
+    assert wp.rms <= thresholds["waypoint_circle_rms_m"]
+    timed = run_timed(controller, ROBOT, make_timed("circle"), dt=0.1)
+    assert timed.rms <= thresholds["timed_circle_rms_m"]

@@ -1,0 +1,48 @@
+"""cdpr-bag: inspect and repair rosbag2 bags without ROS (`cdpr-bag info|reindex PATH`).
+
+rosbags ships `rosbags-convert` but no `info`; `info` prints what `ros2 bag info` does (topics,
+types, counts, time span, storage, compression) plus whether each type's message definition is
+stored. `reindex` rewrites metadata.yaml from the split files (`ros2 bag reindex`), e.g. after
+a recorder was killed while closing a split. Exit status 1 with a one-line error for a missing,
+corrupt or unreadable bag.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+
+from cdpr_ros.bags import BagError, format_summary, reindex, summarize
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="cdpr-bag", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    info = sub.add_parser("info", help="summarize a bag folder, .mcap or .db3 file")
+    info.add_argument("path", help="bag folder (with metadata.yaml), .mcap or .db3 file")
+    info.add_argument("--json", action="store_true", help="machine-readable output")
+    fix = sub.add_parser("reindex", help="rewrite metadata.yaml from the bag's split files")
+    fix.add_argument("path", help="bag folder")
+    args = parser.parse_args(argv)
+
+    try:
+        if args.command == "reindex":
+            meta = reindex(args.path)
+            print(f"{args.path}: metadata.yaml lists {len(meta['files'])} file(s), "
+                  f"{meta['message_count']} messages")
+            return 0
+        summary = summarize(args.path)
+    except BagError as exc:
+        print(f"cdpr-bag: error: {exc}", file=sys.stderr)
+        return 1
+    if args.json:
+        print(json.dumps(dataclasses.asdict(summary), indent=2))
+    else:
+        print(format_summary(summary))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,270 @@
+"""bag_recorder: record topics into a rosbag2 bag (MCAP or sqlite3) with rolling splits.
+
+Messages are stored as received on the wire (raw subscriptions), stamped with the node clock
+(so use_sim_time works), with each type's full definition and the publishers' QoS. Splits
+close every `max_bag_duration` s / `max_bag_size` bytes: each closed split is a complete file
+listed in <output>/metadata.yaml, so a kill -9 loses at most the open split.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from datetime import datetime
+from typing import Any
+
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import ParameterException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.subscription import Subscription
+from rclpy.validate_full_topic_name import validate_full_topic_name
+from std_srvs.srv import Trigger
+
+from cdpr_ros.bags import (
+    COMPRESSIONS,
+    STORAGES,
+    BagError,
+    BagWriter,
+    MessageDefinitions,
+    TopicSpec,
+    absolute_topic,
+    compile_regex,
+    import_message_class,
+    is_hidden_topic,
+    qos_from_profile,
+)
+from cdpr_ros.nodes.common import accepted, describe, rejected, run_node
+
+SUBSCRIPTION_DEPTH = 1000  # keep-last depth of the recording subscriptions
+SPLIT_CHECK_PERIOD = 0.1  # s: how often an idle split is checked against max_bag_duration
+
+
+class BagRecorder(Node):
+    """Records `topics`, topics matching `regex`, or `all` topics (discovered as they appear)."""
+
+    def __init__(self) -> None:
+        super().__init__("bag_recorder")
+        self._writer: BagWriter | None = None
+        self._reject_reason = ""
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        try:
+            self._declare()
+        except ParameterException as exc:
+            raise ValueError(self._reject_reason or str(exc)) from None
+        gp = self.get_parameter
+        self._topics = {absolute_topic(t) for t in self._string_array("topics")}
+        self._regex = compile_regex(gp("regex").value)
+        self._all = bool(gp("all").value)
+        if not (self._topics or self._regex or self._all):
+            raise ValueError("nothing to record: set topics, regex or all:=true")
+        self._paused = bool(gp("paused").value)
+        output = gp("output").value or datetime.now().strftime("rosbag2_%Y_%m_%d-%H_%M_%S")
+        self._defs = MessageDefinitions()
+        self._writer = BagWriter(
+            output, storage=gp("storage").value, compression=gp("compression").value,
+            max_duration_ns=int(gp("max_bag_duration").value * 1e9),
+            max_size=gp("max_bag_size").value,
+            custom_data={"recorder": "cdpr_ros bag_recorder"})
+        self._subs: dict[str, Subscription] = {}
+        self._skipped: set[str] = set()
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(gp("discovery_period").value, self._discover, clock=steady)
+        self.create_timer(SPLIT_CHECK_PERIOD, self._check_split, clock=steady)
+        self.create_service(Trigger, "~/pause", self._srv_pause)
+        self.create_service(Trigger, "~/resume", self._srv_resume)
+        self.create_service(Trigger, "~/split_bagfile", self._srv_split)
+        what = ", ".join(filter(None, [
+            "all topics" if self._all else "",
+            f"regex {self._regex.pattern!r}" if self._regex else "",
+            " ".join(sorted(self._topics))]))
+        self.get_logger().info(
+            f"recording {what} into {self._writer.path} ({self._writer.storage}, "
+            f"compression {self._writer.compression}){' [paused]' if self._paused else ''}")
+        self._discover()
+
+    # -- parameters ---------------------------------------------------------------------------
+
+    def _declare(self) -> None:
+        ro = dict(read_only=True)
+        self.declare_parameter("output", "", describe(
+            "bag folder to create (refused if it exists); default rosbag2_<date-time>", **ro))
+        self.declare_parameter("topics", Parameter.Type.STRING_ARRAY, describe(
+            "topics to record (relative names are taken from '/')", **ro))
+        self.declare_parameter("regex", "", describe(
+            "also record topics whose full name matches this regex (re.fullmatch)", **ro))
+        self.declare_parameter("all", False, describe(
+            "record every topic, discovering new ones as they appear (hidden ones excluded)",
+            **ro))
+        self.declare_parameter("storage", "mcap", describe(
+            "storage plugin", constraints="mcap | sqlite3", **ro))
+        self.declare_parameter("compression", "none", describe(
+            "zstd: compressed MCAP chunks / per-message zstd for sqlite3",
+            constraints="none | zstd", **ro))
+        self.declare_parameter("paused", False, describe(
+            "drop incoming messages while true (start paused, or pause/resume at run time)"))
+        self.declare_parameter("max_bag_duration", 10.0, describe(
+            "s; close the split when its first message is this old (0: no time splits). "
+            "A kill -9 loses at most this much", low=0.0, high=86400.0))
+        self.declare_parameter("max_bag_size", 0, describe(
+            "bytes of message data per split (0: no size splits)", low=0, high=2**62,
+            integer=True))
+        self.declare_parameter("discovery_period", 0.1, describe(
+            "s between polls of the ROS graph for new topics and publishers",
+            low=0.01, high=60.0, **ro))
+
+    def _string_array(self, name: str) -> list[str]:
+        param = self.get_parameter_or(name, Parameter(name, Parameter.Type.STRING_ARRAY, []))
+        return list(param.value or [])
+
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        for param in params:
+            reason = self._check(param.name, param.value)
+            if reason:
+                self._reject_reason = f"{param.name}: {reason}"
+                return rejected(self._reject_reason)
+        for param in params:
+            self._apply(param.name, param.value)
+        return accepted()
+
+    @staticmethod
+    def _check(name: str, value: Any) -> str:
+        if name == "storage" and value not in STORAGES:
+            return f"must be one of {', '.join(STORAGES)}, got {value!r}"
+        if name == "compression" and value not in COMPRESSIONS:
+            return f"must be one of {', '.join(COMPRESSIONS)}, got {value!r}"
+        if name == "max_bag_duration" and not (math.isfinite(value) and value >= 0):
+            return f"must be >= 0 s, got {value}"
+        if name == "max_bag_size" and value < 0:
+            return f"must be >= 0 bytes, got {value}"
+        if name == "regex":
+            try:
+                compile_regex(value)
+            except BagError as exc:
+                return str(exc)
+        if name == "topics" and value is not None:
+            for topic in value:
+                try:
+                    validate_full_topic_name(absolute_topic(topic))
+                except Exception as exc:  # NameValidationException / InvalidTopicNameException
+                    return f"invalid topic name {topic!r}: {' '.join(str(exc).split())}"
+        return ""
+
+    def _apply(self, name: str, value: Any) -> None:
+        writer = self._writer
+        if name == "paused":
+            self._paused = bool(value)
+        elif writer is not None and name == "max_bag_duration":
+            writer.max_duration_ns = int(value * 1e9)
+        elif writer is not None and name == "max_bag_size":
+            writer.max_size = int(value)
+
+    # -- discovery and recording --------------------------------------------------------------
+
+    def _wanted(self, topic: str) -> bool:
+        if topic in self._topics:
+            return True
+        if is_hidden_topic(topic):
+            return False
+        return self._all or bool(self._regex and self._regex.fullmatch(topic))
+
+    def _discover(self) -> None:
+        for topic, types in self.get_topic_names_and_types():
+            if topic in self._subs or topic in self._skipped or not self._wanted(topic):
+                continue
+            if len(types) != 1:
+                self._skip(topic, f"it has {len(types)} types ({', '.join(types)})")
+                continue
+            publishers = self.get_publishers_info_by_topic(topic)
+            if not publishers:
+                continue  # only subscribers so far: wait for a publisher and its QoS
+            self._subscribe(topic, types[0], [p.qos_profile for p in publishers])
+
+    def _subscribe(self, topic: str, msgtype: str, offered: list[Any]) -> None:
+        msg_class = import_message_class(msgtype)
+        if msg_class is None:
+            self._skip(topic, f"type {msgtype} is not installed for this Python")
+            return
+        try:
+            msgdef, rihs01 = self._defs.get(msgtype)
+        except BagError as exc:
+            self._skip(topic, str(exc))
+            return
+        qos = [qos_from_profile(p) for p in offered]
+        assert self._writer is not None
+        self._writer.add_topic(TopicSpec(topic, msgtype, msgdef, rihs01, tuple(qos)))
+        self._subs[topic] = self.create_subscription(
+            msg_class, topic, lambda data, t=topic: self._on_message(t, data),
+            _recording_qos(offered), raw=True)
+        self.get_logger().info(f"subscribed to {topic} [{msgtype}]")
+
+    def _skip(self, topic: str, why: str) -> None:
+        self._skipped.add(topic)
+        self.get_logger().warning(f"not recording {topic}: {why}")
+
+    def _on_message(self, topic: str, data: bytes) -> None:
+        if self._paused or self._writer is None:
+            return
+        closed = self._writer.write(topic, self.get_clock().now().nanoseconds, data)
+        if closed is not None:
+            self.get_logger().info(f"closed split {closed.name}")
+
+    def _check_split(self) -> None:
+        writer = self._writer
+        if writer is not None and writer.split_due(self.get_clock().now().nanoseconds):
+            self.get_logger().info(f"closed split {writer.split().name}")
+
+    # -- services -----------------------------------------------------------------------------
+
+    def _srv_pause(self, _req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
+        self.set_parameters([Parameter("paused", value=True)])
+        resp.success, resp.message = True, "paused"
+        return resp
+
+    def _srv_resume(self, _req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
+        self.set_parameters([Parameter("paused", value=False)])
+        resp.success, resp.message = True, "recording"
+        return resp
+
+    def _srv_split(self, _req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
+        assert self._writer is not None
+        closed = self._writer.split()
+        self.get_logger().info(f"closed split {closed.name} (requested)")
+        resp.success, resp.message = True, f"closed {closed.name}"
+        return resp
+
+    def close(self) -> None:
+        """Close the open split and write metadata.yaml (run_node calls this on exit)."""
+        writer, self._writer = self._writer, None
+        if writer is None:
+            return
+        started = time.monotonic()
+        try:
+            writer.close()
+        except BagError as exc:
+            print(f"[bag_recorder] error: {exc}", file=sys.stderr)
+            return
+        print(f"[bag_recorder] wrote {writer.path}: {writer.message_count} messages in "
+              f"{len(writer.closed_files)} file(s) ({time.monotonic() - started:.2f} s to close)",
+              file=sys.stderr)
+
+
+def _recording_qos(offered: list[Any]) -> QoSProfile:
+    """rosbag2's adaptation: reliable / transient-local only if every publisher offers it."""
+    reliable = all(p.reliability == ReliabilityPolicy.RELIABLE for p in offered)
+    latched = all(p.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in offered)
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=SUBSCRIPTION_DEPTH,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+
+
+def main() -> int:
+    return run_node(lambda: BagRecorder())
+
+
+if __name__ == "__main__":
+    sys.exit(main())

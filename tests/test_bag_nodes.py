@@ -1,0 +1,672 @@
+"""bag_recorder and bag_player as real processes over real DDS (isolated domain: conftest.py).
+
+This process publishes or subscribes with rclpy; the bags are checked with rosbags, with the
+independent mcap + mcap-ros2-support reader (MCAP) and with plain sqlite3 (sqlite3).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import rclpy
+import yaml
+from cdpr_msgs.msg import EndEffectorState
+from geometry_msgs.msg import Twist
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
+from rosbags.rosbag2 import Reader
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Bool, String
+from std_srvs.srv import Trigger
+
+from cdpr_ros import bag_cli
+from cdpr_ros.bags import BagReader, BagWriter, MessageDefinitions, TopicSpec, import_message_class
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+REPO = Path(__file__).resolve().parents[1]
+BIN = REPO / ".venv" / "bin"
+FIXTURES = Path(__file__).resolve().parents[2] / "shared" / "fixtures" / "rosbag2"
+FIXTURE_BAGS = sorted(p.name for p in FIXTURES.iterdir() if p.is_dir()) if FIXTURES.is_dir() \
+    else []
+RELIABLE = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
+LATCHED = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+DEEP = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE)  # drops nothing
+TIMING_P99_NS = 2_000_000
+ROUNDS = 60  # recorded rounds of the three topics, 10 ms apart: 180 messages for timing
+
+
+# ---- helpers ---------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def ros():
+    """A node of this process, spun in a background thread."""
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node("bag_test_peer", context=ctx)
+    executor = SingleThreadedExecutor(context=ctx)
+    executor.add_node(node)
+    thread = threading.Thread(target=executor.spin, daemon=True)
+    thread.start()
+    yield node
+    executor.shutdown(timeout_sec=2.0)
+    node.destroy_node()
+    rclpy.shutdown(context=ctx)
+    thread.join(timeout=2.0)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _fixtures_untouched():
+    before = sorted((str(p), p.stat().st_size, p.stat().st_mtime_ns)
+                    for p in FIXTURES.rglob("*")) if FIXTURES.is_dir() else None
+    yield
+    if before is not None:
+        after = sorted((str(p), p.stat().st_size, p.stat().st_mtime_ns)
+                       for p in FIXTURES.rglob("*"))
+        assert after == before, "the read-only fixture folder was modified"
+
+
+def _arg(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, list | tuple):
+        return json.dumps(list(value))
+    return str(value)
+
+
+def start(exe: str, env: dict[str, str], params: dict[str, Any],
+          params_file: Path | None = None) -> subprocess.Popen[str]:
+    args = [str(BIN / exe), "--ros-args"]
+    if params_file is not None:
+        args += ["--params-file", str(params_file)]
+    for key, value in params.items():
+        args += ["-p", f"{key}:={_arg(value)}"]
+    return subprocess.Popen(args, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True)
+
+
+def stop(proc: subprocess.Popen[str], sig: int = signal.SIGINT, timeout: float = 20) -> str:
+    if proc.poll() is None:
+        proc.send_signal(sig)
+    try:
+        out, _ = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, _ = proc.communicate()
+        pytest.fail(f"process did not stop on signal {sig}:\n{out}")
+    return out
+
+
+def wait_until(cond: Callable[[], bool], timeout: float, what: str,
+               proc: subprocess.Popen[str] | None = None) -> None:
+    deadline = time.monotonic() + timeout
+    while not cond():
+        if time.monotonic() > deadline:
+            log = stop(proc, signal.SIGKILL) if proc is not None else ""
+            pytest.fail(f"timed out waiting for {what}\n{log}")
+        time.sleep(0.01)
+
+
+def call_trigger(node, name: str) -> Trigger.Response:
+    client = node.create_client(Trigger, name)
+    try:
+        assert client.wait_for_service(timeout_sec=10.0), f"no service {name}"
+        future = client.call_async(Trigger.Request())
+        wait_until(future.done, 10.0, f"reply of {name}")
+        return future.result()
+    finally:
+        node.destroy_client(client)
+
+
+class Sink:
+    """Raw subscriptions that keep (receive time, bytes) per topic. The receive time is the
+    middleware's reception stamp of this subscriber (so this test's Python executor latency,
+    which is no part of the player, does not count)."""
+
+    def __init__(self, node, topics: dict[str, type], qos: QoSProfile = DEEP) -> None:
+        self.node = node
+        self.got: dict[str, list[tuple[int, bytes]]] = {t: [] for t in topics}
+        self.subs = [node.create_subscription(
+            cls, topic, lambda raw, info, t=topic: self.got[t].append(
+                (info["received_timestamp"], raw)), qos, raw=True)
+            for topic, cls in topics.items()]
+
+    def count(self) -> int:
+        return sum(len(v) for v in self.got.values())
+
+    def raw(self, topic: str) -> list[bytes]:
+        return [r for _, r in self.got[topic]]
+
+    def close(self) -> None:
+        for sub in self.subs:
+            self.node.destroy_subscription(sub)
+
+
+def padded(raw: bytes) -> bytes:
+    """What a subscriber receives for stored bytes: Fast DDS pads the payload to 4 bytes."""
+    return raw + bytes(-len(raw) % 4)
+
+
+def timing_p99(sink: Sink, expected: dict[str, list[tuple[int, bytes]]], rate: float) -> float:
+    """p99 over all messages of |receive time - bag time / rate - their median offset| (ns):
+    how far each message is from the bag's schedule, whatever the constant latency."""
+    offsets = np.array([r[0] - e[0] / rate for t in expected
+                        for r, e in zip(sink.got[t], expected[t], strict=True)])
+    return float(np.percentile(np.abs(offsets - np.median(offsets)), 99))
+
+
+def state(i: int) -> EndEffectorState:
+    msg = EndEffectorState()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = 100 + i, 17 * i
+    msg.header.frame_id = "world"
+    msg.position.x, msg.position.y, msg.position.z = 0.1 * i, -0.2, 1.5
+    msg.velocity.x = 0.01 * i
+    if i % 3:  # every third message keeps both arrays empty
+        msg.cable_lengths = [1.0 + i, 2.0, 3.0, 4.0 + 1e-9 * i]
+        msg.tensions = [10.0 * i] * 4
+    return msg
+
+
+def twist(i: int) -> Twist:
+    msg = Twist()
+    msg.linear.x, msg.angular.z = 1.2 + i, -0.6 * i
+    return msg
+
+
+def wait_subscribed(pubs: list, proc: subprocess.Popen[str]) -> None:
+    wait_until(lambda: all(p.get_subscription_count() >= 1 for p in pubs), 20.0,
+               "the recorder to subscribe", proc)
+
+
+def finish_publishing() -> None:
+    # Not wait_for_all_acked: Fast DDS acks at its 3 s heartbeat. Over loopback the first send
+    # arrives; this gives the recorder's executor time to store what it received.
+    time.sleep(0.3)
+
+
+def embedded_typestore(reader: Reader):
+    """A typestore built only from the definitions stored in the bag."""
+    store = get_typestore(Stores.EMPTY)
+    for conn in reader.connections:
+        if conn.msgtype not in store.fielddefs:
+            store.register(get_types_from_msg(conn.msgdef.data, conn.msgtype))
+    return store
+
+
+# ---- recorder --------------------------------------------------------------------------------
+
+TOPICS = {"/bagtest/string": String, "/bagtest/twist": Twist, "/bagtest/state": EndEffectorState}
+
+
+@pytest.fixture(scope="module")
+def recorded(ros, tmp_path_factory):
+    """An MCAP bag recorded by bag_recorder (params file + overrides) from known messages."""
+    env = dict(os.environ)  # conftest.py put the isolated DDS settings there
+    out = tmp_path_factory.mktemp("rec") / "mcap_bag"
+    proc = start("bag_recorder", env, {"topics": list(TOPICS), "output": out},
+                 params_file=REPO / "config" / "bag_recorder.yaml")
+    pubs = {t: ros.create_publisher(cls, t, LATCHED if t.endswith("state") else RELIABLE)
+            for t, cls in TOPICS.items()}
+    sent: dict[str, list[Any]] = {t: [] for t in TOPICS}
+    try:
+        wait_subscribed(list(pubs.values()), proc)
+        t0 = time.time_ns()
+        for i in range(ROUNDS):
+            for topic, msg in (("/bagtest/string", String(data=f"hello {i}")),
+                               ("/bagtest/twist", twist(i)), ("/bagtest/state", state(i))):
+                pubs[topic].publish(msg)
+                sent[topic].append(msg)
+            time.sleep(0.01)
+        finish_publishing()
+        t1 = time.time_ns()
+        log = stop(proc, signal.SIGINT)
+    finally:
+        for pub in pubs.values():
+            ros.destroy_publisher(pub)
+        if proc.poll() is None:
+            stop(proc, signal.SIGKILL)
+    assert proc.returncode == 0, log
+    return out, sent, (t0, t1), log
+
+
+def test_recorder_mcap_matches_what_was_published(recorded):
+    out, sent, (t0, t1), log = recorded
+    assert "wrote" in log and "Traceback" not in log
+    assert sorted(p.name for p in out.iterdir()) == ["mcap_bag_0.mcap", "metadata.yaml"]
+    with Reader(out) as reader:  # rosbags, decoding only with the stored definitions
+        store = embedded_typestore(reader)
+        got: dict[str, list[tuple[int, bytes]]] = {t: [] for t in TOPICS}
+        for conn, stamp, raw in reader.messages():
+            got[conn.topic].append((stamp, raw))
+        types = {c.topic: c.msgtype for c in reader.connections}
+    for topic, cls in TOPICS.items():
+        stamps = [s for s, _ in got[topic]]
+        assert stamps == sorted(stamps) and t0 <= stamps[0] and stamps[-1] <= t1
+        assert [deserialize_message(r, cls) for _, r in got[topic]] == sent[topic], topic
+        for _, raw in got[topic]:  # the wire bytes: rosbags' CDR + Fast DDS's zero padding
+            cdr = bytes(store.serialize_cdr(store.deserialize_cdr(raw, types[topic]),
+                                            types[topic]))
+            assert raw[:len(cdr)] == cdr and not raw[len(cdr):].strip(b"\0")
+            assert len(raw) == -(-len(cdr) // 4) * 4
+    decoded = [store.deserialize_cdr(r, types["/bagtest/state"]) for _, r in got["/bagtest/state"]]
+    assert list(decoded[1].cable_lengths) == [2.0, 2.0, 3.0, 4.0 + 1e-9]
+    assert len(decoded[0].tensions) == 0 and decoded[0].header.frame_id == "world"
+
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    with (out / "mcap_bag_0.mcap").open("rb") as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        summary = reader.get_summary()
+        schemas = {s.name: s for s in summary.schemas.values()}
+        assert set(schemas) == {"std_msgs/msg/String", "geometry_msgs/msg/Twist",
+                                "cdpr_msgs/msg/EndEffectorState"}
+        assert {s.encoding for s in schemas.values()} == {"ros2msg"}
+        assert b"float64[] cable_lengths" in schemas["cdpr_msgs/msg/EndEffectorState"].data
+        qos = {c.topic: yaml.safe_load(c.metadata["offered_qos_profiles"])
+               for c in summary.channels.values()}
+        assert qos["/bagtest/state"][0]["durability"] == "transient_local"
+        assert qos["/bagtest/string"][0]["durability"] == "volatile"
+        by_topic: dict[str, list[Any]] = {t: [] for t in TOPICS}
+        for _, channel, _, msg in reader.iter_decoded_messages():
+            by_topic[channel.topic].append(msg)
+    assert [m.data for m in by_topic["/bagtest/string"]] == [f"hello {i}" for i in range(ROUNDS)]
+    assert [(m.linear.x, m.angular.z) for m in by_topic["/bagtest/twist"]] == \
+        [(t.linear.x, t.angular.z) for t in sent["/bagtest/twist"]]
+    assert [(list(m.cable_lengths), list(m.tensions), m.header.stamp.nanosec)
+            for m in by_topic["/bagtest/state"]] == \
+        [(list(s.cable_lengths), list(s.tensions), s.header.stamp.nanosec)
+         for s in sent["/bagtest/state"]]
+
+    meta = yaml.safe_load((out / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert (meta["version"], meta["storage_identifier"], meta["message_count"]) == \
+        (9, "mcap", 3 * ROUNDS)
+    topics = {t["topic_metadata"]["name"]: t["topic_metadata"]
+              for t in meta["topics_with_message_count"]}
+    assert topics["/bagtest/state"]["offered_qos_profiles"][0]["reliability"] == "reliable"
+    assert topics["/bagtest/state"]["type_description_hash"] == \
+        MessageDefinitions().get("cdpr_msgs/msg/EndEffectorState")[1]
+
+
+def test_recorder_sqlite3_zstd_regex_services(ros, tmp_path, ros_env):
+    """regex selection, pause/resume/split services, per-message zstd, stop by SIGTERM."""
+    out = tmp_path / "db_bag"
+    proc = start("bag_recorder", ros_env, {
+        "regex": "/bagtest2/.*", "output": out, "storage": "sqlite3", "compression": "zstd"})
+    topics = {"/bagtest2/a": String, "/bagtest2/b": EndEffectorState}
+    pubs = {t: ros.create_publisher(cls, t, RELIABLE) for t, cls in topics.items()}
+    other = ros.create_publisher(String, "/bagtest_other/x", RELIABLE)
+    kept: dict[str, list[Any]] = {t: [] for t in topics}
+
+    def batch(first: int, keep: bool) -> None:
+        for i in range(first, first + 5):
+            for topic, msg in (("/bagtest2/a", String(data=f"a{i}")), ("/bagtest2/b", state(i))):
+                pubs[topic].publish(msg)
+                if keep:
+                    kept[topic].append(msg)
+            other.publish(String(data="not recorded"))
+        finish_publishing()
+
+    try:
+        wait_subscribed(list(pubs.values()), proc)
+        batch(0, keep=True)
+        assert call_trigger(ros, "/bag_recorder/pause").success
+        batch(5, keep=False)
+        assert call_trigger(ros, "/bag_recorder/resume").success
+        batch(10, keep=True)
+        assert "db_bag_0.db3" in call_trigger(ros, "/bag_recorder/split_bagfile").message
+        batch(15, keep=True)
+        log = stop(proc, signal.SIGTERM)
+    finally:
+        for pub in [*pubs.values(), other]:
+            ros.destroy_publisher(pub)
+        if proc.poll() is None:
+            stop(proc, signal.SIGKILL)
+    assert proc.returncode == 0 and "Traceback" not in log, log
+    assert sorted(p.name for p in out.iterdir()) == ["db_bag_0.db3", "db_bag_1.db3",
+                                                     "metadata.yaml"]
+    with Reader(out) as reader:
+        assert reader.compression_mode == "message" and reader.compression_format == "zstd"
+        assert {c.topic for c in reader.connections} == set(topics)
+        got: dict[str, list[bytes]] = {t: [] for t in topics}
+        for conn, _, raw in reader.messages():
+            got[conn.topic].append(raw)
+    for topic, cls in topics.items():
+        assert [deserialize_message(r, cls) for r in got[topic]] == kept[topic], topic
+
+    from backports import zstd
+
+    rows: list[bytes] = []
+    for name, expect in (("db_bag_0.db3", 20), ("db_bag_1.db3", 10)):
+        conn = sqlite3.connect(f"file:{out / name}?immutable=1", uri=True)
+        try:
+            data = conn.execute("SELECT data FROM messages ORDER BY timestamp").fetchall()
+            assert len(data) == expect
+            rows += [zstd.decompress(d) for (d,) in data]
+            defs = dict(conn.execute(
+                "SELECT topic_type, encoded_message_definition FROM message_definitions"))
+            assert "float64[] cable_lengths" in defs["cdpr_msgs/msg/EndEffectorState"]
+        finally:
+            conn.close()
+    assert sorted(rows) == sorted(got["/bagtest2/a"] + got["/bagtest2/b"])
+
+
+# Publishes String "<i> <monotonic send time>" at 50 Hz on /bagtest3/s once the recorder is
+# subscribed, for 2.3 s; prints "done <count> <time>" and waits for SIGINT.
+KILL_PUBLISHER = """
+import signal, sys, time
+import rclpy
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from std_msgs.msg import String
+rclpy.init()
+node = rclpy.create_node("bagtest_kill_publisher")
+pub = node.create_publisher(String, "/bagtest3/s", QoSProfile(
+    depth=50, reliability=ReliabilityPolicy.RELIABLE))
+while pub.get_subscription_count() < 1:
+    time.sleep(0.01)
+count, end = 0, time.monotonic() + 2.3
+while time.monotonic() < end:
+    pub.publish(String(data=f"{count} {time.monotonic()}"))
+    count += 1
+    time.sleep(0.02)
+print("done", count, time.monotonic(), flush=True)
+signal.sigwait([signal.SIGINT])
+"""
+
+
+def test_recorder_kill9_loses_at_most_the_open_split(tmp_path, ros_env):
+    """Closed splits survive a kill -9; only the open one (<= max_bag_duration) is lost.
+
+    On a DDS domain of its own, with its own publisher process: this test process must not
+    know the killed participant (Fast DDS would keep it for its 20 s lease, and later nodes
+    taking its ports got no data from here, seen in about one run in four).
+    """
+    split_s = 0.5
+    out = tmp_path / "killed"
+    env = {**ros_env, "ROS_DOMAIN_ID": str(int(ros_env["ROS_DOMAIN_ID"]) + 100)}
+    proc = start("bag_recorder", env, {"topics": ["/bagtest3/s"], "output": out,
+                                       "max_bag_duration": split_s})
+    pub = subprocess.Popen([sys.executable, "-c", KILL_PUBLISHER], env=env, text=True,
+                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    try:
+        line = pub.stdout.readline() if pub.stdout else ""
+        assert line.startswith("done"), line + stop(pub, signal.SIGKILL) + stop(proc)
+        sent, last_sent = int(line.split()[1]), float(line.split()[2])
+        time.sleep(0.3)
+        proc.kill()
+        proc.communicate(timeout=10)
+    finally:
+        for p in (pub, proc):
+            if p.poll() is None:
+                stop(p, signal.SIGINT if p is pub else signal.SIGKILL)
+    # a kill while a split was being closed can leave that (complete) file unlisted
+    assert bag_cli.main(["reindex", str(out)]) == 0
+    with BagReader(out) as bag:
+        data = [deserialize_message(raw, String).data.split() for _, _, raw in bag.messages()]
+    kept = len(data)
+    assert [int(i) for i, _ in data] == list(range(kept))  # a gap-free prefix, in order
+    files = yaml.safe_load((out / "metadata.yaml").read_text())[
+        "rosbag2_bagfile_information"]["relative_file_paths"]
+    assert len(files) >= 3
+    for name in files:  # each closed split is a standalone, complete MCAP
+        with Reader(out / name) as single:
+            assert single.message_count > 0
+    assert (out / ".active").is_dir()  # where the open split was (unless the kill hit a close)
+    # the bound: what is lost (sent after the newest kept message) spans at most
+    # max_bag_duration + the 0.1 s idle split check (+ 0.15 s scheduling slack)
+    lost_span = last_sent - float(data[-1][1]) if kept < sent else 0.0
+    assert lost_span <= split_s + 0.1 + 0.15, (kept, sent, lost_span)
+
+
+def test_recorder_all_topics_discovers_late_ones_with_sim_time(ros, tmp_path, ros_env):
+    """all:=true picks up a topic that appears later (not hidden ones); stamps follow /clock."""
+    out = tmp_path / "all"
+    proc = start("bag_recorder", ros_env, {"all": True, "output": out, "use_sim_time": True})
+    clock = ros.create_publisher(Clock, "/clock", RELIABLE)
+    sim = Clock()
+    sim.clock.sec, sim.clock.nanosec = 42, 500_000_000
+    pubs = []
+    try:
+        wait_until(lambda: "bag_recorder" in ros.get_node_names(), 20.0, "the recorder", proc)
+        time.sleep(0.3)  # the recorder is up and polling; the topics below appear after it
+        late = ros.create_publisher(String, "/bagtest4/late", RELIABLE)
+        hidden = ros.create_publisher(String, "/bagtest4/_hidden", RELIABLE)
+        pubs = [late, hidden]
+        wait_subscribed([late, clock], proc)
+        for _ in range(15):  # let the recorder's TimeSource take the sim time
+            clock.publish(sim)
+            time.sleep(0.02)
+        for i in range(5):
+            clock.publish(sim)
+            late.publish(String(data=f"late {i}"))
+            hidden.publish(String(data="hidden"))
+        finish_publishing()
+        assert hidden.get_subscription_count() == 0
+        log = stop(proc, signal.SIGINT)
+    finally:
+        for pub in [*pubs, clock]:
+            ros.destroy_publisher(pub)
+        if proc.poll() is None:
+            stop(proc, signal.SIGKILL)
+    assert proc.returncode == 0, log
+    with BagReader(out) as bag:
+        got = [(stamp, deserialize_message(raw, String).data) for conn, stamp, raw
+               in bag.messages() if conn.topic == "/bagtest4/late"]
+        topics = {c.topic for c in bag.connections}
+    with BagReader(out) as bag:
+        allm = [(c.topic, st) for c, st, _ in bag.messages()]
+    assert got == [(42_500_000_000, f"late {i}") for i in range(5)], (log, allm)
+    assert "/clock" in topics and "/bagtest4/_hidden" not in topics
+
+
+# ---- player ----------------------------------------------------------------------------------
+
+PLAY_SETTINGS: dict[str, dict[str, float]] = {
+    # 16 s long: its first 3 s at rate 1.0 is the timing check on a multi-message fixture
+    "sqlite3_humble_sensor_temperature_magfield": {"rate": 1.0, "duration": 3.0},
+    "mcap_humble_std_geometry_oneshot": {"rate": 4.0},
+    "mcap_humble_sensor_imu_jointstate_oneshot": {"rate": 4.0},
+}
+
+
+def play_and_compare(ros, env, bag_path: Path, settings: dict[str, Any],
+                     timing: bool) -> tuple[str, Sink, dict, float]:
+    """Replay ``bag_path`` into raw subscribers; per topic the bytes and order must match.
+    Returns the log, the received messages, the expected ones and the timing p99 (ns)."""
+    rate = float(settings.get("rate", 1.0))
+    with BagReader(bag_path) as bag:
+        bounds = bag.bounds()
+        start_ns = bounds[0] if bounds else 0
+        stop_ns = start_ns + int(settings["duration"] * 1e9) if "duration" in settings else None
+        playable = {c.topic: import_message_class(c.msgtype) for c in bag.connections}
+        playable = {t: cls for t, cls in playable.items() if cls is not None}
+        expected: dict[str, list[tuple[int, bytes]]] = {}
+        for conn, stamp, raw in bag.messages(start=start_ns, stop=stop_ns):
+            if conn.topic in playable:
+                expected.setdefault(conn.topic, []).append((stamp, raw))
+    # only topics with messages: the empty bag's /rosout would hear the live graph's logs
+    sink = Sink(ros, {t: playable[t] for t in expected})
+    try:
+        total = sum(len(v) for v in expected.values())
+        # exit_when_done false: the player stays to resend lost samples until this test has
+        # them all (exiting, with its ack wait, is tested below). Nothing to play: it exits.
+        # realtime:=true where timing is checked (SCHED_FIFO if permitted, e.g. as root in CI):
+        # this 2-core machine is shared with an RL training and other test runs
+        proc = start("bag_player", env, {"bag": bag_path, "wait_for_subscribers": 1,
+                                         "exit_when_done": total == 0, "realtime": timing,
+                                         **settings})
+        span = ((stop_ns or (bounds[1] if bounds else 0)) - start_ns) / 1e9 / rate
+        if total:
+            # a burst's tail samples lost in transport come again at Fast DDS's 3 s heartbeat
+            wait_until(lambda: sink.count() >= total, span + 30, f"{total} messages", proc)
+            log = stop(proc, signal.SIGINT)
+        else:
+            log, _ = proc.communicate(timeout=30)
+        assert proc.returncode == 0 and "Traceback" not in log, log
+        for topic in expected:
+            assert sink.raw(topic) == [padded(r) for _, r in expected[topic]], topic
+        return log, sink, expected, timing_p99(sink, expected, rate) if timing else 0.0
+    finally:
+        sink.close()
+
+
+def timed_play(ros, env, bag_path: Path, settings: dict[str, Any],
+               timing: bool) -> tuple[str, Sink, dict]:
+    """play_and_compare, asserting timing p99 <= 2 ms. A miss is measured once more: on this
+    shared machine (2 cores, an RL training and other test runs beside) a stall of the whole
+    machine can still hit a run; a player that is off fails both."""
+    log, sink, expected, p99 = play_and_compare(ros, env, bag_path, settings, timing)
+    if p99 > TIMING_P99_NS:
+        print(f"{bag_path.name}: timing p99 {p99 / 1e6:.2f} ms; replaying once more")
+        log, sink, expected, p99 = play_and_compare(ros, env, bag_path, settings, timing)
+    print(f"{bag_path.name}: timing p99 {p99 / 1e6:.3f} ms")
+    assert p99 <= TIMING_P99_NS, f"timing p99 {p99 / 1e6:.2f} ms"
+    return log, sink, expected
+
+
+@pytest.mark.skipif(not FIXTURE_BAGS, reason=f"fixture bags not present at {FIXTURES} (a plain "
+                    "clone has none; they live in the workspace's shared/ folder)")
+@pytest.mark.parametrize("name", FIXTURE_BAGS)
+def test_player_replays_fixture(ros, ros_env, name):
+    path = FIXTURES / name
+    settings = PLAY_SETTINGS.get(name, {})
+    log, sink, expected = timed_play(ros, ros_env, path, settings, timing=name in PLAY_SETTINGS)
+    with BagReader(path) as bag:
+        unknown = sorted({c.msgtype for c in bag.connections
+                          if import_message_class(c.msgtype) is None})
+    if unknown:  # test_msgs (not installed here), incl. service event types: skipped, named
+        warning = next(line for line in log.splitlines() if "skipping" in line)
+        assert "WARN" in warning and all(t in warning for t in unknown), log
+    else:
+        assert "skipping" not in log
+        assert sum(len(v) for v in expected.values()) > 0 or "empty" in name
+
+
+def test_player_single_mcap_file_without_metadata(ros, ros_env, tmp_path):
+    if not FIXTURE_BAGS:
+        pytest.skip(f"fixture bags not present at {FIXTURES}")
+    timed_play(ros, ros_env, FIXTURES / "mcap_humble_std_geometry_oneshot" / "base_msgs_0.mcap",
+               {"rate": 4.0}, timing=True)
+
+
+def test_record_then_replay_round_trip(ros, ros_env, recorded):
+    """Our own bag, back on the wire at rate 1.0: same bytes per topic, timing p99 <= 2 ms."""
+    out, sent, _, _ = recorded
+    _, sink, _ = timed_play(ros, ros_env, out, {}, timing=True)
+    for topic, cls in TOPICS.items():
+        assert [deserialize_message(r, cls) for r in sink.raw(topic)] == sent[topic]
+
+
+def test_player_filter_remap_clock_pause(ros, ros_env, tmp_path):
+    defs = MessageDefinitions()
+    text, rihs01 = defs.get("std_msgs/msg/String")
+    store = defs.typestore
+    bag = tmp_path / "feat"
+    writer = BagWriter(bag)
+    for topic in ("/feat/a", "/feat/b"):
+        writer.add_topic(TopicSpec(topic, "std_msgs/msg/String", text, rihs01))
+    sent = []
+    for i in range(10):
+        for topic in ("/feat/a", "/feat/b"):
+            raw = bytes(store.serialize_cdr(store.types["std_msgs/msg/String"](f"{topic}{i}"),
+                                            "std_msgs/msg/String"))
+            writer.write(topic, 5_000_000_000 + i * 100_000_000, raw)
+            if topic == "/feat/a":
+                sent.append((5_000_000_000 + i * 100_000_000, raw))
+    writer.close()
+
+    sink = Sink(ros, {"/feat/c": String, "/feat/b": String})
+    clocks: list[int] = []
+    done: list[bool] = []
+    subs = [ros.create_subscription(Clock, "/clock", lambda m: clocks.append(
+                m.clock.sec * 1_000_000_000 + m.clock.nanosec), DEEP),
+            ros.create_subscription(Bool, "/bag_player/play_done", lambda m: done.append(m.data),
+                                    LATCHED)]
+    proc = start("bag_player", ros_env, {
+        "bag": bag, "topics": ["/feat/a"], "remap": ["/feat/a:=/feat/c"], "clock": True,
+        "clock_rate": 0.0, "start_paused": True}, params_file=REPO / "config" / "bag_player.yaml")
+    try:
+        wait_until(lambda: ros.count_publishers("/feat/c") >= 1, 20.0, "the player", proc)
+        assert ros.count_publishers("/feat/b") == 0  # filtered out
+        time.sleep(0.3)
+        assert sink.count() == 0  # start_paused
+        assert call_trigger(ros, "/bag_player/resume").success
+        wait_until(lambda: sink.count() >= 3, 10.0, "3 messages", proc)
+        assert call_trigger(ros, "/bag_player/pause").success
+        paused_at = sink.count()
+        time.sleep(0.4)
+        assert sink.count() <= paused_at + 1 < 10
+        assert call_trigger(ros, "/bag_player/resume").success
+        log, _ = proc.communicate(timeout=20)
+        wait_until(lambda: sink.count() >= 10 and done, 5.0, "all messages")
+    finally:
+        sink.close()
+        for sub in subs:
+            ros.destroy_subscription(sub)
+        if proc.poll() is None:
+            stop(proc, signal.SIGKILL)
+    assert proc.returncode == 0, log
+    assert sink.raw("/feat/c") == [padded(r) for _, r in sent] and sink.got["/feat/b"] == []
+    assert clocks == [s for s, _ in sent]  # clock_rate 0: one /clock before each message
+    assert done == [True]
+
+
+def test_player_offset_duration_loop(ros, ros_env, tmp_path):
+    """start_offset/duration cut a window (relative to the first message), loop repeats it."""
+    defs = MessageDefinitions()
+    text, rihs01 = defs.get("std_msgs/msg/String")
+    store = defs.typestore
+    bag = tmp_path / "loop"
+    writer = BagWriter(bag, storage="sqlite3")
+    writer.add_topic(TopicSpec("/loop/s", "std_msgs/msg/String", text, rihs01))
+    for i in range(5):  # at 0, 40, ... 160 ms
+        writer.write("/loop/s", 7_000_000_000 + i * 40_000_000, bytes(store.serialize_cdr(
+            store.types["std_msgs/msg/String"](f"m{i}"), "std_msgs/msg/String")))
+    writer.close()
+    sink = Sink(ros, {"/loop/s": String})
+    proc = start("bag_player", ros_env, {"bag": bag, "start_offset": 0.05, "duration": 0.08,
+                                         "loop": True, "wait_for_subscribers": 1})
+    try:
+        wait_until(lambda: sink.count() >= 7, 20.0, "7 looped messages", proc)
+        log = stop(proc, signal.SIGINT)
+    finally:
+        sink.close()
+    assert proc.returncode == 0 and "Traceback" not in log, log
+    data = [deserialize_message(r, String).data for r in sink.raw("/loop/s")]
+    assert data[:6] == ["m2", "m3"] * 3  # the window [50, 130) ms holds m2 (80) and m3 (120)
+
+
+def test_bad_input_is_one_line_and_exit_1(tmp_path, ros_env):
+    (tmp_path / "exists").mkdir()
+    (tmp_path / "garbage.mcap").write_bytes(b"\x89MCAP0\r\n" + bytes(500))
+    cases = {
+        "exists already": ("bag_recorder", {"topics": ["/x"], "output": tmp_path / "exists"}),
+        "nothing to record": ("bag_recorder", {"output": tmp_path / "new"}),
+        "storage": ("bag_recorder", {"topics": ["/x"], "output": tmp_path / "n2",
+                                     "storage": "rosbag1"}),
+        "no such bag": ("bag_player", {"bag": tmp_path / "missing"}),
+        "cannot read bag": ("bag_player", {"bag": tmp_path / "garbage.mcap"}),
+        "remap rule": ("bag_player", {"bag": tmp_path / "garbage.mcap", "remap": ["/a"]}),
+    }
+    procs = {what: start(exe, ros_env, params) for what, (exe, params) in cases.items()}
+    for what, proc in procs.items():
+        out, _ = proc.communicate(timeout=30)
+        lines = [line for line in out.splitlines() if line.strip()]
+        assert proc.returncode == 1, (what, out)
+        assert len(lines) == 1 and what in lines[0] and "error" in lines[0], (what, out)
+    assert not (tmp_path / "new").exists() and not (tmp_path / "n2").exists()

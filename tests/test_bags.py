@@ -1,0 +1,380 @@
+"""cdpr_ros.bags and cdpr-bag, without ROS: definitions, rolling-split writer, fixture bags, CLI.
+
+The fixture bags (real `ros2 bag` output, read-only) live in ../shared/fixtures/rosbag2 beside
+the repo; tests that need them skip when it is absent. Nothing may be written into that folder.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import sqlite3
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from rosbags.interfaces import MessageDefinitionFormat
+from rosbags.rosbag2 import Reader
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+from cdpr_ros import bag_cli
+from cdpr_ros.bags import (
+    BagError,
+    BagReader,
+    BagWriter,
+    MessageDefinitions,
+    TopicSpec,
+    find_interface_file,
+    summarize,
+)
+from cdpr_ros.nodes.bag_player import PlaybackClock
+
+REPO = Path(__file__).resolve().parents[1]
+VENV_BIN = REPO / ".venv" / "bin"
+FIXTURES = Path(__file__).resolve().parents[2] / "shared" / "fixtures" / "rosbag2"
+needs_fixtures = pytest.mark.skipif(
+    not FIXTURES.is_dir(), reason=f"fixture bags not present at {FIXTURES} (a plain clone has "
+    "none; they live in the workspace's shared/ folder)")
+FIXTURE_BAGS = sorted(p.name for p in FIXTURES.iterdir() if p.is_dir()) if FIXTURES.is_dir() \
+    else []
+CDPR_TYPES = ["cdpr_msgs/msg/EndEffectorState", "cdpr_msgs/msg/CableForces",
+              "cdpr_msgs/msg/TrajectorySetpoint"]
+STATE = "cdpr_msgs/msg/EndEffectorState"
+
+
+def listing(root: Path) -> list[tuple[str, int, int, int]]:
+    """Every path under root with size, mtime and mode: must not change while we read."""
+    return sorted((str(p.relative_to(root)), p.stat().st_size, p.stat().st_mtime_ns,
+                   p.stat().st_mode) for p in root.rglob("*"))
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _fixtures_untouched():
+    before = listing(FIXTURES) if FIXTURES.is_dir() else None
+    yield
+    if before is not None:
+        assert listing(FIXTURES) == before, "the read-only fixture folder was modified"
+
+
+def typestore_for(bag: BagReader):
+    """Jazzy's types plus every definition stored in the bag (what a reader without our
+    packages has)."""
+    store = get_typestore(Stores.ROS2_JAZZY)
+    for conn in bag.connections:
+        if conn.msgdef.format == MessageDefinitionFormat.MSG \
+                and conn.msgtype not in store.fielddefs:
+            try:
+                store.register(get_types_from_msg(conn.msgdef.data, conn.msgtype))
+            except Exception:  # test_msgs/srv/BasicTypes_Event: rosbags cannot parse it
+                pass
+    return store
+
+
+def state_message(store, i: int, empty: bool = False):
+    """An EndEffectorState built from rosbags' types (no rclpy here)."""
+    t = store.types
+    arr = np.array([], dtype=np.float64) if empty else np.array([i, i + 0.5])
+    return t[STATE](
+        t["std_msgs/msg/Header"](t["builtin_interfaces/msg/Time"](i, 7), "world"),
+        t["geometry_msgs/msg/Point"](1.0 * i, 2.0, 3.0),
+        t["geometry_msgs/msg/Vector3"](0.1, 0.2, 0.3), arr, arr * 2)
+
+
+# ---- message definitions ---------------------------------------------------------------------
+
+@pytest.mark.parametrize("msgtype", [*CDPR_TYPES, "std_msgs/msg/String", "geometry_msgs/msg/Twist",
+                                     "visualization_msgs/msg/MarkerArray"])
+def test_definitions_come_from_installed_msg_files(msgtype):
+    defs = MessageDefinitions()
+    text, rihs01 = defs.get(msgtype)
+    # rosidl's hash (the .json beside the .msg) equals the one rosbags computes from the text
+    assert rihs01.startswith("RIHS01_") and rihs01 == defs.typestore.hash_rihs01(msgtype)
+    assert find_interface_file(msgtype, ".json") is not None
+    # the text alone is enough for a fresh reader: it parses into the same fields
+    fresh = get_typestore(Stores.EMPTY)
+    fresh.register(get_types_from_msg(text, msgtype))
+    assert fresh.hash_rihs01(msgtype) == rihs01
+    if msgtype.startswith("cdpr_msgs/"):
+        assert "MSG: std_msgs/Header" in text and "MSG: builtin_interfaces/Time" in text
+
+
+def test_missing_definition_is_a_clear_error():
+    with pytest.raises(BagError, match="no installed .msg definition for nope_msgs/msg/X"):
+        MessageDefinitions().get("nope_msgs/msg/X")
+
+
+# ---- writer ----------------------------------------------------------------------------------
+
+def write_state_bag(path: Path, storage: str, compression: str, n: int, split_ns: int):
+    defs = MessageDefinitions()
+    store = defs.typestore
+    text, rihs01 = defs.get(STATE)
+    writer = BagWriter(path, storage=storage, compression=compression, max_duration_ns=split_ns)
+    writer.add_topic(TopicSpec("/state", STATE, text, rihs01))
+    sent = []
+    for i in range(n):
+        raw = bytes(store.serialize_cdr(state_message(store, i, empty=i % 3 == 0), STATE))
+        writer.write("/state", 1_000 + 10 * i, raw)
+        sent.append(raw)
+    return writer, sent
+
+
+@pytest.mark.parametrize("storage,compression", [("mcap", "none"), ("mcap", "zstd"),
+                                                 ("sqlite3", "none"), ("sqlite3", "zstd")])
+def test_writer_rolls_splits_into_one_bag(tmp_path, storage, compression):
+    bag = tmp_path / "run"
+    writer, sent = write_state_bag(bag, storage, compression, n=25, split_ns=100)
+    writer.close()
+    suffix = ".mcap" if storage == "mcap" else ".db3"
+    files = [f"run_{k}{suffix}" for k in range(3)]
+    assert sorted(p.name for p in bag.iterdir()) == sorted([*files, "metadata.yaml"])
+    info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert info["version"] == 9 and info["storage_identifier"] == storage
+    assert info["relative_file_paths"] == files and info["message_count"] == 25
+    assert [f["message_count"] for f in info["files"]] == [10, 10, 5]
+    assert info["starting_time"]["nanoseconds_since_epoch"] == 1_000
+    assert info["duration"]["nanoseconds"] == 240
+    (topic,) = info["topics_with_message_count"]
+    assert topic["message_count"] == 25 and topic["topic_metadata"]["type"] == STATE
+    if storage == "sqlite3" and compression == "zstd":
+        assert (info["compression_mode"], info["compression_format"]) == ("message", "zstd")
+    with Reader(bag) as reader:  # plain rosbags
+        assert [raw for _, _, raw in reader.messages()] == sent
+    if storage == "mcap":
+        from mcap.reader import make_reader
+        from mcap_ros2.decoder import DecoderFactory
+
+        with (bag / files[1]).open("rb") as fh:
+            reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+            (schema,) = reader.get_summary().schemas.values()
+            assert (schema.name, schema.encoding) == (STATE, "ros2msg")
+            decoded = [m.decoded_message for m in reader.iter_decoded_messages()]
+            assert [d.header.stamp.sec for d in decoded] == list(range(10, 20))
+            assert list(decoded[2].tensions) == [] and list(decoded[0].tensions) == [20.0, 21.0]
+    else:
+        uri = f"file:{bag / files[0]}?immutable=1"
+        with sqlite3.connect(uri, uri=True) as conn:
+            assert conn.execute("SELECT count(*) FROM messages").fetchone() == (10,)
+            assert conn.execute("SELECT topic_type, encoding FROM message_definitions").fetchall() \
+                == [(STATE, "ros2msg")]
+        conn.close()
+
+
+def test_writer_splits_by_size(tmp_path):
+    writer, sent = write_state_bag(tmp_path / "s", "mcap", "none", n=10, split_ns=0)
+    writer.max_size = 3 * len(sent[1])  # takes effect from the next message on
+    for raw in sent:
+        writer.write("/state", 5_000, raw)
+    writer.close()
+    with Reader(tmp_path / "s") as reader:
+        assert len(reader.storage.files) > 3 and reader.message_count == 20
+
+
+def test_writer_refuses_to_overwrite(tmp_path):
+    (tmp_path / "bag").mkdir()
+    with pytest.raises(BagError, match="exists already; refusing to overwrite"):
+        BagWriter(tmp_path / "bag")
+    with pytest.raises(BagError, match="storage must be one of"):
+        BagWriter(tmp_path / "other", storage="rosbag1")
+
+
+def test_abandoned_writer_leaves_closed_splits_readable(tmp_path):
+    """What a kill -9 leaves: closed splits listed and complete, the open one under .active/."""
+    bag = tmp_path / "run"
+    writer, sent = write_state_bag(bag, "mcap", "none", n=25, split_ns=100)
+    del writer  # never closed
+    assert (bag / ".active" / "run_2").is_dir()
+    with BagReader(bag) as reader:
+        assert [raw for _, _, raw in reader.messages()] == sent[:20]
+    summary = summarize(bag)
+    assert summary.message_count == 20 and summary.incomplete == [".active/run_2/run_2.mcap"]
+
+
+def test_reindex_relists_complete_splits(tmp_path, capsys):
+    """A kill between closing a split and rewriting metadata.yaml: reindex recovers it."""
+    bag = tmp_path / "run"
+    writer, sent = write_state_bag(bag, "sqlite3", "zstd", n=25, split_ns=100)
+    writer.close()
+    good = yaml.safe_load((bag / "metadata.yaml").read_text())
+    meta = good["rosbag2_bagfile_information"]
+    stale = {**meta, "relative_file_paths": meta["relative_file_paths"][:1],
+             "files": meta["files"][:1]}
+    (bag / "metadata.yaml").write_text(yaml.safe_dump({"rosbag2_bagfile_information": stale}))
+    assert summarize(bag).unlisted == ["run_1.db3", "run_2.db3"]
+    assert bag_cli.main(["reindex", str(bag)]) == 0
+    assert "3 file(s), 25 messages" in capsys.readouterr().out
+    new = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    for key in ("relative_file_paths", "files", "message_count", "starting_time", "duration",
+                "compression_mode", "compression_format", "topics_with_message_count"):
+        assert new[key] == meta[key], key
+    with Reader(bag) as reader:
+        assert [raw for _, _, raw in reader.messages()] == sent
+
+
+def test_empty_recording_is_a_valid_empty_bag(tmp_path):
+    writer, _ = write_state_bag(tmp_path / "e", "sqlite3", "none", n=0, split_ns=100)
+    writer.close()
+    with BagReader(tmp_path / "e") as reader:
+        assert reader.bounds() is None and list(reader.messages()) == []
+
+
+# ---- fixture bags (written by ros2 bag) -------------------------------------------------------
+
+EXPECTED_FIRST = {
+    "sqlite3_humble_sensor_temperature_magfield": {
+        "/my_magnetic_field": (1734119100085674077, lambda m: (
+            m.magnetic_field.x, m.magnetic_field.y, m.magnetic_field.z, m.header.frame_id)
+            == (-9.081544233447742, -7.530175888454562, -3.0611717458257814, "")),
+        "/my_temperature": (1734119100178277395, lambda m: (
+            m.temperature, m.variance, m.header.stamp.sec) == (29.068787468933582, 0.0, 0)),
+    },
+    "mcap_humble_std_geometry_oneshot": {
+        "/one_shot/twist": (1754127213064440150, lambda m: (m.linear.x, m.angular.z)
+                            == (1.2, -0.6)),
+        "/one_shot/vector3": (None, lambda m: (m.x, m.y, m.z) == (1.1, 2.2, 3.3)),
+        "/one_shot/string": (None, lambda m: m.data == "Hello, World!"),
+    },
+    "mcap_humble_sensor_imu_jointstate_oneshot": {
+        "/one_shot/imu": (None, lambda m: m.header.frame_id == "imu_link"
+                          and (m.orientation.w, m.angular_velocity.z, m.linear_acceleration.y)
+                          == (1.0, 0.3, 2.0)),
+        "/one_shot/joint_state": (None, lambda m: list(m.name) == ["joint1", "joint2", "joint3"]
+                                  and list(m.position) == [1.5, -0.5, 0.8]
+                                  and list(m.effort) == [10.1, 10.2, 10.3]),
+    },
+    "sqlite3_split_5files_std_string": {
+        "EEE": (1000, lambda m: m.data == "Hello, world! 0 - 0")},
+    "mcap_split_5files_std_string": {
+        "EEE": (1000, lambda m: m.data == "Hello, world! 0 - 0")},
+    "sqlite3_test_msgs_cdr_v7": {
+        # SOURCES.md says "all fields zero/False"; in fact int32_value is 123 in all three
+        "/test_topic": (None, lambda m: not m.bool_value and m.int32_value == 123
+                        and m.float64_value == 0.0 and m.uint64_value == 0),
+        "/array_topic": (None, lambda m: list(m.bool_values) == [True, False, True])},
+    "mcap_test_msgs_cdr_v7": {
+        "/array_topic": (None, lambda m: list(m.bool_values) == [True, False, True])},
+}
+
+
+@needs_fixtures
+@pytest.mark.parametrize("name", FIXTURE_BAGS)
+def test_fixture_bags_read(name):
+    path = FIXTURES / name
+    meta = yaml.safe_load((path / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    with BagReader(path) as bag:
+        counts: dict[str, int] = {}
+        first: dict[str, tuple[int, bytes]] = {}
+        last = None
+        for conn, stamp, raw in bag.messages():
+            counts[conn.topic] = counts.get(conn.topic, 0) + 1
+            first.setdefault(conn.topic, (stamp, raw))
+            last = stamp
+        expected = {t["topic_metadata"]["name"]: t["message_count"]
+                    for t in meta["topics_with_message_count"] if t["message_count"]}
+        assert counts == expected
+        bounds = bag.bounds()
+        assert bounds is None if not counts else bounds[1] == last
+        if "split" in name:
+            assert bounds == (1000, 2998)  # the yaml claims start 2623, duration 412
+        store = typestore_for(bag)
+        types = {c.topic: c.msgtype for c in bag.connections}
+        for topic, (stamp, check) in EXPECTED_FIRST.get(name, {}).items():
+            got_stamp, raw = first[topic]
+            assert stamp is None or got_stamp == stamp
+            assert check(store.deserialize_cdr(raw, types[topic])), topic
+
+
+@needs_fixtures
+def test_wal_fixture_opens_without_side_files():
+    path = FIXTURES / "sqlite3_empty_no_messages"
+    before = sorted(os.listdir(path))
+    with BagReader(path) as bag:
+        assert [c.topic for c in bag.connections] == ["/parameter_events", "/rosout"]
+        assert list(bag.messages()) == []
+    assert sorted(os.listdir(path)) == before  # no -wal / -shm
+
+
+def test_pending_wal_frames_are_read_from_a_copy(tmp_path):
+    """A crashed WAL-mode recording: the frames in -wal are read, the bag is left as it was."""
+    writer, sent = write_state_bag(tmp_path / "src", "sqlite3", "none", n=3, split_ns=0)
+    writer.close()
+    db = tmp_path / "src" / "src_0.db3"
+    conn = sqlite3.connect(db)
+    conn.execute("PRAGMA journal_mode=WAL")
+    conn.execute("PRAGMA wal_autocheckpoint=0")
+    conn.execute("INSERT INTO messages (topic_id, timestamp, data) VALUES (1, 5000, ?)",
+                 (sent[0],))
+    conn.commit()
+    crashed = tmp_path / "crashed"
+    shutil.copytree(tmp_path / "src", crashed)  # db3 + db3-wal, as a crash leaves them
+    conn.close()
+    assert (crashed / "src_0.db3-wal").stat().st_size > 0
+    before = listing(crashed)
+    with BagReader(crashed / "src_0.db3") as bag:
+        assert [raw for _, _, raw in bag.messages()] == [*sent, sent[0]]
+    assert listing(crashed) == before
+
+
+# ---- cdpr-bag info ---------------------------------------------------------------------------
+
+@needs_fixtures
+def test_info_summarizes_a_fixture(capsys):
+    assert bag_cli.main(["info", str(FIXTURES / "sqlite3_humble_sensor_temperature_magfield")]) == 0
+    out = capsys.readouterr().out
+    assert "sqlite3" in out and "Messages:     34" in out and "Duration:     16.006 s" in out
+    assert "/my_temperature" in out and "sensor_msgs/msg/Temperature" in out
+    assert "No message definition stored for: /my_magnetic_field, /my_temperature" in out
+    assert bag_cli.main(["info", "--json", str(FIXTURES / "mcap_test_msgs_cdr_v7")]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["version"] == 7 and {t["definition"] for t in data["topics"]} == {"ros2msg"}
+
+
+def _corrupt_inputs(tmp: Path) -> dict[str, Path]:
+    (tmp / "garbage.mcap").write_bytes(os.urandom(2000))
+    (tmp / "garbage.db3").write_bytes(os.urandom(2000))
+    (tmp / "yaml").mkdir()
+    (tmp / "yaml" / "metadata.yaml").write_text("rosbag2_bagfile_information: [\n")
+    (tmp / "nofiles").mkdir()
+    (tmp / "nofiles" / "metadata.yaml").write_text(
+        "rosbag2_bagfile_information: {version: 9, relative_file_paths: [x_0.mcap]}\n")
+    writer, _ = write_state_bag(tmp / "good", "mcap", "none", n=5, split_ns=0)
+    writer.close()
+    data = (tmp / "good" / "good_0.mcap").read_bytes()
+    (tmp / "truncated.mcap").write_bytes(data[: len(data) // 2])
+    return {"missing": tmp / "nope", "garbage.mcap": tmp / "garbage.mcap",
+            "garbage.db3": tmp / "garbage.db3", "bad yaml": tmp / "yaml",
+            "missing files": tmp / "nofiles", "truncated": tmp / "truncated.mcap",
+            "not a bag": tmp / "yaml" / "metadata.yaml"}
+
+
+def test_info_errors_are_one_line(tmp_path, capsys):
+    for what, path in _corrupt_inputs(tmp_path).items():
+        assert bag_cli.main(["info", str(path)]) == 1, what
+        err = capsys.readouterr().err
+        assert err.startswith("cdpr-bag: error: ") and err.count("\n") == 1, (what, err)
+    exe = VENV_BIN / "cdpr-bag"
+    if exe.exists():  # the installed entry point: exit status 1, no traceback
+        proc = subprocess.run([str(exe), "info", str(tmp_path / "truncated.mcap")],
+                              capture_output=True, text=True, timeout=60)
+        assert proc.returncode == 1 and "Traceback" not in proc.stderr
+        assert "truncated.mcap" in proc.stderr
+
+
+# ---- playback clock --------------------------------------------------------------------------
+
+def test_playback_clock_rate_and_pause():
+    now = [0]
+    clock = PlaybackClock(1_000, rate=2.0, paused=False, now=lambda: now[0])
+    assert clock.wall_due(3_000) == 1_000  # 2000 ns of bag time at 2x
+    now[0] = 500
+    assert clock.bag_now() == 2_000
+    clock.set_paused(True)
+    now[0] = 10_000
+    assert clock.bag_now() == 2_000 and clock.wall_due(3_000) is None
+    clock.set_paused(False)
+    assert clock.wall_due(3_000) == 10_500
+    clock.set_rate(1.0)
+    assert clock.wall_due(3_000) == 11_000
