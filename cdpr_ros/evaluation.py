@@ -21,15 +21,10 @@ from cdpr_ros.task import CDPRTask, TaskConfig
 from cdpr_ros.trajectories import TimedTrajectory
 
 
-@dataclass
-class WaypointResult:
-    errors: np.ndarray  # (K,), first element 0
-    times: np.ndarray  # (K,), simulated time at which each error was recorded
-    positions: np.ndarray  # (steps + 1, 3)
-    reached: int
-    steps: int
-    dt: float
-    saturated_steps: int
+class _ErrorStats:
+    """RMS and max of ``errors`` (m)."""
+
+    errors: np.ndarray
 
     @property
     def rms(self) -> float:
@@ -38,6 +33,17 @@ class WaypointResult:
     @property
     def max(self) -> float:
         return float(np.max(self.errors))
+
+
+@dataclass
+class WaypointResult(_ErrorStats):
+    errors: np.ndarray  # (K,), first element 0
+    times: np.ndarray  # (K,), simulated time at which each error was recorded
+    positions: np.ndarray  # (steps + 1, 3)
+    reached: int
+    steps: int
+    dt: float
+    saturated_steps: int
 
     @property
     def sim_time_s(self) -> float:
@@ -50,7 +56,7 @@ class WaypointResult:
 
 
 @dataclass
-class TimedResult:
+class TimedResult(_ErrorStats):
     times: np.ndarray
     positions: np.ndarray
     references: np.ndarray
@@ -61,16 +67,8 @@ class TimedResult:
     saturated: np.ndarray = field(repr=False)
 
     @property
-    def errors(self) -> np.ndarray:
+    def errors(self) -> np.ndarray:  # type: ignore[override]
         return np.linalg.norm(self.positions - self.references, axis=1)
-
-    @property
-    def rms(self) -> float:
-        return float(np.sqrt(np.mean(self.errors**2)))
-
-    @property
-    def max(self) -> float:
-        return float(np.max(self.errors))
 
     @property
     def time_to_complete_s(self) -> float | None:

@@ -37,6 +37,7 @@ class TrainSpec:
     hyperparams: dict[str, Any] = field(default_factory=dict)
     policy_kwargs: dict[str, Any] = field(default_factory=dict)
     finetune: dict[str, Any] | None = None
+    tolerance_curriculum: dict[str, float] | None = None
 
     def __post_init__(self) -> None:
         if self.algo not in ALGOS:
@@ -98,11 +99,46 @@ def _wall_time_callback(limit_s: float | None):
     return WallTime()
 
 
-def _learn(model, steps: int, limit_s: float | None, progress: bool) -> tuple[int, float]:
+def _tolerance_callback(curriculum: dict[str, float] | None, steps: int,
+                        limit_s: float | None):
+    """Shrink the success tolerance geometrically from ``start`` to ``end`` (m) over the
+    first ``fraction`` of the stage (by steps or wall time, whichever is further along), so
+    the +10000 of a reached target is found early and then asked for at full precision."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class Tolerance(BaseCallback):
+        def _on_training_start(self) -> None:
+            self.t0 = time.monotonic()
+            self.first = self.model.num_timesteps
+            env = self.training_env
+            while not hasattr(env, "task"):
+                env = env.venv
+            self.task = env.task
+
+        def _on_step(self) -> bool:
+            if curriculum is None:
+                return True
+            done = (self.model.num_timesteps - self.first) / steps
+            if limit_s:
+                done = max(done, (time.monotonic() - self.t0) / limit_s)
+            x = min(1.0, done / curriculum.get("fraction", 0.5))
+            tol = curriculum["start"] * (curriculum["end"] / curriculum["start"]) ** x
+            if abs(tol - self.task.config.tolerance) > 1e-6:
+                self.task.config = self.task.config.with_options(tolerance=tol)
+            return True
+
+    return Tolerance()
+
+
+def _learn(model, steps: int, limit_s: float | None, progress: bool,
+           curriculum: dict[str, float] | None = None) -> tuple[int, float]:
+    from stable_baselines3.common.callbacks import CallbackList
+
     t0 = time.monotonic()
     start = model.num_timesteps
-    model.learn(steps, callback=_wall_time_callback(limit_s), progress_bar=progress,
-                reset_num_timesteps=False)
+    callbacks = CallbackList([_wall_time_callback(limit_s),
+                              _tolerance_callback(curriculum, steps, limit_s)])
+    model.learn(steps, callback=callbacks, progress_bar=progress, reset_num_timesteps=False)
     return model.num_timesteps - start, time.monotonic() - t0
 
 
@@ -165,9 +201,9 @@ def train(
     env = VecMonitor(CDPRVecEnv(spec.n_envs, robot, config, seed=spec.seed),
                      filename=str(log_dir / "monitor_main"))
     model = make_model(spec, env, spec.lr0)
-    done_steps, wall = _learn(model, steps, limit, progress)
+    done_steps, wall = _learn(model, steps, limit, progress, spec.tolerance_curriculum)
     stages = [{"stage": "main", "steps": done_steps, "wall_time_s": round(wall, 1),
-               "env": config_to_dict(config)}]
+               "env": config_to_dict(config), "tolerance_curriculum": spec.tolerance_curriculum}]
     csvs = [log_dir / "monitor_main.monitor.csv"]
 
     if finetune and spec.finetune and total_timesteps is None:
