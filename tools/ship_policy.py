@@ -1,0 +1,35 @@
+"""Copy a trained policy (zip + manifest entry) from a training output folder into policies/.
+
+    .venv/bin/python tools/ship_policy.py runs/policies_v2 ppo
+"""
+
+from __future__ import annotations
+
+import shutil
+import sys
+from pathlib import Path
+
+from cdpr_ros.manifest import read_manifest, sha256, write_manifest
+from cdpr_ros.paths import policies_dir
+
+
+def main(argv: list[str]) -> int:
+    if len(argv) != 2:
+        print(__doc__, file=sys.stderr)
+        return 2
+    source, name = Path(argv[0]), argv[1]
+    entry = read_manifest(source)["policies"].get(name)
+    if entry is None or sha256(source / entry["file"]) != entry["sha256"]:
+        print(f"no intact policy {name!r} in {source}", file=sys.stderr)
+        return 1
+    target = policies_dir()
+    shutil.copy2(source / entry["file"], target / entry["file"])
+    data = read_manifest(target)
+    data["policies"][name] = entry
+    write_manifest(target, data)
+    print(f"shipped {name} -> {target / entry['file']}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main(sys.argv[1:]))
