@@ -3,6 +3,7 @@
 Starts sim_node, pid_controller, policy_controller, trajectory_publisher and command_arbiter
 (installed executables, ``config/demo.yaml``), then drives segments through ROS parameters:
 PID on the circle, a runtime swap to the RL policy on the circle, then PID on a spiral.
+A bag_recorder, started first and stopped last, records the run into ``<out>/bag`` (MCAP).
 Prints a per-segment table and writes ``<out>/summary.json`` and ``<out>/tracking.png``.
 Ctrl-C (or SIGTERM) stops every node; nothing is left running.
 """
@@ -11,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import signal
 import sys
 import time
@@ -97,6 +99,23 @@ def sim_counters(diagnostics: list[tuple[float, Any]]) -> dict[str, str]:
     return {}
 
 
+def recorded_topics(policy: str) -> list[str]:
+    """What the demo's bag holds: the robot's loop, the setpoints, the switch and every
+    controller's own output behind the arbiter."""
+    return ["/cdpr/state", "/cdpr/cable_forces", "/cdpr/setpoint", "/cdpr/active_controller",
+            "/cdpr/pid/cable_forces", f"/cdpr/{policy}/cable_forces"]
+
+
+def fresh_bag_path(out: Path) -> Path:
+    """``<out>/bag``, with the bag of an earlier run removed (the demo owns its out folder)."""
+    bag = out / "bag"
+    if bag.is_symlink() or bag.is_file():
+        bag.unlink()
+    elif bag.is_dir():
+        shutil.rmtree(bag)
+    return bag
+
+
 def plot(path: Path, rows: list[dict]) -> None:
     import matplotlib
 
@@ -137,6 +156,7 @@ def run(args: argparse.Namespace) -> int:
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    bag = fresh_bag_path(out)
     params = config_dir() / "demo.yaml"
     segments = default_segments(args.policy, args.duration)
     deep = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE)
@@ -148,6 +168,10 @@ def run(args: argparse.Namespace) -> int:
         setpoints = client.collect(TrajectorySetpoint, "cdpr/setpoint", deep)
         diagnostics = client.collect(DiagnosticArray, "/diagnostics", deep)
         common = {"params_file": params, "log_dir": out / "logs"}
+        # first in, last out: Graph stops in reverse order (SIGINT first), so the recorder
+        # closes its bag once every other node has stopped
+        recorder = graph.add(NodeProcess("bag_recorder", log_dir=out / "logs", params={
+            "topics": recorded_topics(args.policy), "output": str(bag), "storage": "mcap"}))
         graph.add(NodeProcess("sim_node", **common))
         graph.add(NodeProcess("pid_controller", params={"control_rate": rate}, **common))
         graph.add(NodeProcess("policy_controller", node_name=args.policy,
@@ -160,7 +184,7 @@ def run(args: argparse.Namespace) -> int:
         wait_until(lambda: len(commands) > 5 and len(states_raw) > 5, 60, "the graph to come up",
                    graph)
         print("graph up: sim_node, pid_controller, policy_controller "
-              f"({args.policy}), trajectory_publisher, command_arbiter")
+              f"({args.policy}), trajectory_publisher, command_arbiter; recording {bag}")
         starts: list[int] = []
         ends: list[float] = []
         settle = 2.0
@@ -199,6 +223,11 @@ def run(args: argparse.Namespace) -> int:
             # the segment ends before the next request: what follows belongs to the next one
             ends.append(time.monotonic())
         time.sleep(0.3)
+        graph.stop()
+    recorded = bool(recorder.proc and recorder.proc.returncode == 0
+                    and (bag / "metadata.yaml").is_file())
+    if not recorded:
+        print(f"warning: bag_recorder failed, no bag (see {recorder.log_path})", file=sys.stderr)
     states = {stamp_to_ns(m.header.stamp): xyz(m.position) for _, m in states_raw}
     rows = [segment_metrics(seg, t0, t1, states, commands, diagnostics, rate)
             for seg, t0, t1 in zip(segments, starts, ends, strict=True)]
@@ -214,12 +243,14 @@ def run(args: argparse.Namespace) -> int:
     plot(out / "tracking.png", rows)
     summary = {"segments": [{k: v for k, v in r.items() if not k.startswith("_")}
                             for r in rows],
-               "sim_node": sim_counters(diagnostics)}
+               "sim_node": sim_counters(diagnostics), "bag": str(bag) if recorded else None}
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     sim = summary["sim_node"]
     print(f"\nsim_node over the whole run: {sim.get('commands')} commands, "
           f"{sim.get('gaps')} gaps, {sim.get('rejected')} rejected, {sim.get('clipped')} clipped")
     print(f"wrote {out / 'summary.json'} and {out / 'tracking.png'}")
+    if recorded:
+        print(f"bag: {bag}  (.venv/bin/cdpr-bag info {bag})")
     return 0
 
 

@@ -57,13 +57,37 @@ def test_demo_runs_and_reports(tmp_path, ros_env):
     assert (tmp_path / "run" / "tracking.png").stat().st_size > 20_000
     assert "| pid " in out and "gaps" in out
     assert processes_tagged(tag) == []
+    check_bag(tmp_path / "run", summary, out)
+
+
+def check_bag(run: Path, summary: dict, out: str) -> None:
+    """The demo's recording: a complete rosbags-readable MCAP bag of the whole run."""
+    import yaml
+    from rosbags.rosbag2 import Reader
+
+    bag = run / "bag"
+    assert summary["bag"] == str(bag) and f"bag: {bag}" in out
+    meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert meta["storage_identifier"] == "mcap"
+    with Reader(bag) as reader:
+        counts = {topic: info.msgcount for topic, info in reader.topics.items()}
+        stored = sum(1 for _ in reader.messages())
+    assert not (bag / ".active").exists()  # every split closed
+    assert set(counts) == {"/cdpr/state", "/cdpr/cable_forces", "/cdpr/setpoint",
+                           "/cdpr/active_controller", "/cdpr/pid/cable_forces",
+                           "/cdpr/trpo/cable_forces"}
+    assert stored == sum(counts.values())
+    assert counts["/cdpr/state"] > 1000  # 100 Hz over the run
+    # every command of the scored segments, and those of the moves and the set-up
+    assert counts["/cdpr/cable_forces"] >= sum(s["commands"] for s in summary["segments"])
+    assert counts["/cdpr/active_controller"] >= 3  # pid -> trpo -> pid
 
 
 def test_demo_ctrl_c_leaves_nothing_running(tmp_path, ros_env):
     proc, tag = start_demo(tmp_path, ros_env, 60.0)
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:
-        if len(processes_tagged(tag)) >= 6:  # the demo and its five nodes
+        if len(processes_tagged(tag)) >= 7:  # the demo, its five nodes and the recorder
             break
         time.sleep(0.2)
     time.sleep(2.0)

@@ -35,6 +35,11 @@ from cdpr_ros.nodes.common import accepted, describe, rejected, run_node
 VOLATILE_DEPTH = 1000  # publisher history for volatile topics: bursts aren't dropped locally
 PAUSED_POLL = 0.1  # s
 REALTIME_PRIORITY = 10  # SCHED_FIFO priority of the playback thread with realtime:=true
+# s from "every subscriber matched" to the first message: a subscription counts once our writer
+# has matched it, but its own reader accepts our samples only once it has matched our writer
+# too (a separate discovery message); a sample sent before that is dropped by the reader and
+# resent only if the writer still holds it, which a latched depth-1 topic no longer does
+MATCH_GRACE = 0.5
 
 
 class PlaybackClock:
@@ -151,7 +156,8 @@ class BagPlayer(Node):
         self.declare_parameter("exit_when_done", True, describe(
             "exit when playback ends (never while loop is true)", **ro))
         self.declare_parameter("wait_for_subscribers", 0, describe(
-            "start only once every topic with messages has this many subscribers",
+            "start only once every topic with messages has this many subscribers (and "
+            f"{MATCH_GRACE} s more, for their side of the match)",
             low=0, high=1000, integer=True, **ro))
         self.declare_parameter("realtime", False, describe(
             "run the playback thread SCHED_FIFO (priority 10) where the OS allows it (root, "
@@ -298,7 +304,8 @@ class BagPlayer(Node):
             waiting = [p.topic_name for p in self._busy_pubs
                        if p.get_subscription_count() < self._wait_subs]
             if not waiting:
-                return True
+                self._stop.wait(MATCH_GRACE)
+                return not self._stop.is_set()
             if not logged:
                 self.get_logger().info(f"waiting for {self._wait_subs} subscriber(s) on "
                                        + ", ".join(waiting))

@@ -4,8 +4,9 @@
 state to arrive is used at once, so each command is computed from a state one transport
 latency old rather than up to one state period old. ``trigger: state`` (lockstep): one command
 per new state stamp, computed as soon as the setpoint of that same stamp is there, so a
-lockstep run is deterministic. Either way the command carries the stamp of the state it was
-computed from.
+lockstep run is deterministic (setpoints are kept by stamp, so a source that runs ahead of the
+sim, e.g. a bag_player replaying recorded setpoints, is paired right too). Either way the
+command carries the stamp of the state it was computed from.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import numpy as np
 from cdpr_msgs.msg import CableForces, EndEffectorState, TrajectorySetpoint
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile
 
 from cdpr_ros.controllers.base import Controller, Setpoint, State
 from cdpr_ros.nodes.common import (
@@ -33,6 +35,8 @@ from cdpr_ros.nodes.common import (
     xyz,
 )
 from cdpr_ros.robot import RobotDescription, load_robot
+
+LOCKSTEP_SETPOINTS = 1000  # trigger: state keeps this many setpoints, by stamp
 
 
 class ControllerNode(Node):
@@ -67,8 +71,14 @@ class ControllerNode(Node):
         self.pub = self.create_publisher(CableForces, self.get_parameter("output_topic").value,
                                          COMMAND_QOS)
         self.create_subscription(EndEffectorState, STATE_TOPIC, self._on_state, STATE_QOS)
+        self.setpoints: dict[int, TrajectorySetpoint] = {}  # trigger: state: stamp -> setpoint
+        setpoint_qos = SETPOINT_QOS
+        if self.trigger == "state":  # a burst of setpoints ahead of the sim: none dropped
+            setpoint_qos = QoSProfile(depth=LOCKSTEP_SETPOINTS, history=SETPOINT_QOS.history,
+                                      reliability=SETPOINT_QOS.reliability,
+                                      durability=SETPOINT_QOS.durability)
         self.create_subscription(TrajectorySetpoint, SETPOINT_TOPIC, self._on_setpoint,
-                                 SETPOINT_QOS)
+                                 setpoint_qos)
         self.timer = None
         self.armed = False
 
@@ -139,14 +149,19 @@ class ControllerNode(Node):
             return
         self.setpoint = msg
         if self.trigger == "state":
+            self.setpoints[stamp_to_ns(msg.header.stamp)] = msg
+            if len(self.setpoints) > LOCKSTEP_SETPOINTS:
+                del self.setpoints[next(iter(self.setpoints))]  # the oldest received
             self._try_lockstep()
 
     def _try_lockstep(self) -> None:
-        if self.state is None or self.setpoint is None:
+        if self.state is None:
             return
         stamp = stamp_to_ns(self.state.header.stamp)
-        if stamp <= self.last_stamp or stamp_to_ns(self.setpoint.header.stamp) != stamp:
+        setpoint = self.setpoints.get(stamp)
+        if stamp <= self.last_stamp or setpoint is None:
             return
+        self.setpoint = setpoint
         self._compute_and_publish()
 
     def _on_timer(self) -> None:
