@@ -30,7 +30,7 @@ from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
 from cdpr_ros.bags import BagError, BagReader, absolute_topic, import_message_class
-from cdpr_ros.nodes.common import accepted, describe, rejected, run_node
+from cdpr_ros.nodes.common import accepted, describe, rejected, run_node, topic_names_error
 
 VOLATILE_DEPTH = 1000  # publisher history for volatile topics: bursts aren't dropped locally
 PAUSED_POLL = 0.1  # s
@@ -398,11 +398,7 @@ def _check(name: str, value: Any) -> str:
         except ValueError as exc:
             return str(exc)
     if name == "topics" and value is not None:
-        for topic in value:
-            try:
-                validate_full_topic_name(absolute_topic(topic))
-            except Exception as exc:  # NameValidationException / InvalidTopicNameException
-                return f"invalid topic name {topic!r}: {' '.join(str(exc).split())}"
+        return topic_names_error(value)
     return ""
 
 

@@ -21,7 +21,6 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.subscription import Subscription
-from rclpy.validate_full_topic_name import validate_full_topic_name
 from std_srvs.srv import Trigger
 
 from cdpr_ros.bags import (
@@ -37,7 +36,7 @@ from cdpr_ros.bags import (
     is_hidden_topic,
     qos_from_profile,
 )
-from cdpr_ros.nodes.common import accepted, describe, rejected, run_node
+from cdpr_ros.nodes.common import accepted, describe, rejected, run_node, topic_names_error
 
 SUBSCRIPTION_DEPTH = 1000  # keep-last depth of the recording subscriptions
 SPLIT_CHECK_PERIOD = 0.1  # s: how often an idle split is checked against max_bag_duration
@@ -146,11 +145,7 @@ class BagRecorder(Node):
             except BagError as exc:
                 return str(exc)
         if name == "topics" and value is not None:
-            for topic in value:
-                try:
-                    validate_full_topic_name(absolute_topic(topic))
-                except Exception as exc:  # NameValidationException / InvalidTopicNameException
-                    return f"invalid topic name {topic!r}: {' '.join(str(exc).split())}"
+            return topic_names_error(value)
         return ""
 
     def _apply(self, name: str, value: Any) -> None:

@@ -78,6 +78,18 @@ def finite_vector(value: Sequence[float], length: int, name: str) -> np.ndarray:
     return arr
 
 
+def topic_names_error(topics: Sequence[str] | None) -> str:
+    """'' if every name is a valid topic name (made absolute), else the reason."""
+    from rclpy.validate_full_topic_name import validate_full_topic_name
+
+    for topic in topics or ():
+        try:
+            validate_full_topic_name(topic if topic.startswith("/") else "/" + topic)
+        except Exception as exc:  # NameValidationException / InvalidTopicNameException
+            return f"invalid topic name {topic!r}: {' '.join(str(exc).split())}"
+    return ""
+
+
 def stamp_to_ns(stamp: Any) -> int:
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
