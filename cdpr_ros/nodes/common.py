@@ -150,7 +150,8 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
     except (ValueError, FileNotFoundError, RuntimeError, ParameterException,
             NameValidationException) as exc:
         # Bad parameters or files at start-up: one clear line, no traceback spew.
-        print(f"[{getattr(node, 'get_name', lambda: 'cdpr')()}] error: {exc}", file=sys.stderr)
+        name = node.get_name() if node is not None else os.path.basename(sys.argv[0])
+        print(f"[{name}] error: {exc}", file=sys.stderr)
         return 1
     finally:
         if node is not None:
