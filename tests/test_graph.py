@@ -251,3 +251,23 @@ def test_lockstep_waypoint_mode_reproduces_the_paper_protocol(graph, client):
     index_at = {stamp_to_ns(m.header.stamp): m.index for _, m in setpoints}
     switches = [k for k in range(1, n) if index_at.get(k * 10**8) != index_at.get((k - 1) * 10**8)]
     assert len(switches) == len(pts) - 2
+
+
+def test_trajectory_publisher_start_stop_restart_services(graph, client):
+    setpoints = client.collect(TrajectorySetpoint, "cdpr/setpoint", DEEP)
+    node(graph, "trajectory_publisher", params={"running": False})
+    ok, message = client.trigger("trajectory_publisher/restart", timeout=30)
+    assert ok and "running" in message
+    assert client.get_parameters("trajectory_publisher", ["running"]) == [True]
+    wait_until(lambda: len(setpoints) > 5, 10, "setpoints", graph)
+    first = setpoints[0][1].segment
+    assert client.trigger("trajectory_publisher/stop") == (True, "circle (timed) stopped")
+    time.sleep(0.3)
+    count = len(setpoints)
+    time.sleep(0.5)
+    assert len(setpoints) == count  # stopped: nothing published
+    assert client.trigger("trajectory_publisher/start")[0]
+    wait_until(lambda: len(setpoints) > count, 10, "setpoints again", graph)
+    assert setpoints[-1][1].segment > first and setpoints[-1][1].index < 10  # from the start
+    ok, reason = client.set_parameters("trajectory_publisher", {"trajectory": "zigzag"})[0]
+    assert not ok and "unknown trajectory" in reason

@@ -158,9 +158,12 @@ class TrajectoryPublisher(Node):
         self.set_parameters([Parameter("running", value=running)])
 
     def restart(self) -> None:
+        """From the start again, running (the ``running`` parameter follows)."""
         self._build({})
-        self._restart_clock()
-        self.running = True
+        if self.running:
+            self._restart_clock()
+        else:
+            self._set_running(True)
 
     def _restart_clock(self) -> None:
         self.t0: int | None = None
