@@ -3,6 +3,7 @@
 # max_grad_norm 100, 512 envs, n_steps 32, batch 512, 20 epochs, 100 M steps.
 # Here (2-core CPU budget): TRPO's 64x64 tanh networks, 10 epochs, log_std_init 0 (the paper's -2
 # starts with 7.5 N on every cable, which lifts the mass out of the box before it explores),
+# lr0 1e-3 and no entropy bonus (lr0 3e-4 with ent_coef 5e-4 reached 6 % success in 20 min),
 # and the training-only out-of-bounds penalty.
 algo: ppo_discrete
 name: ppo_discrete
@@ -10,7 +11,7 @@ seed: 1
 n_envs: 512
 total_timesteps: 12_000_000
 wall_time_limit_s: 1200
-lr0: 3.0e-4
+lr0: 1.0e-3
 env:
   dt: 0.1
   mode: fine
@@ -24,7 +25,7 @@ hyperparams:
   gamma: 0.99
   gae_lambda: 0.95
   clip_range: 0.2
-  ent_coef: 5.0e-4
+  ent_coef: 0.0
   max_grad_norm: 100.0
 policy_kwargs:
   activation_fn: tanh
