@@ -171,10 +171,11 @@ def live_run(tmp_path_factory):
 
         first = buckets["/cdpr/state"]
         wait_until(recorders_subscribed, 30, "the recorders to subscribe", graph)
-        # until it starts, the sim says its first state again every 0.5 s: the second one from
-        # now reaches the recorders too (their subscriptions matched at the sim meanwhile)
+        # until it starts, the sim says its first state again every 0.5 s; a recorder's reader
+        # may match the sim's writer a while after its subscription shows up (seen slow on a
+        # cold first DDS test), so give it 2 s of repeats
         seen = len(first)
-        wait_until(lambda: len(first) >= seen + 2, 10, "the first state, twice", graph)
+        wait_until(lambda: len(first) >= seen + 4, 15, "the first state, four times", graph)
         assert client.set_parameters("trajectory_publisher", {"running": True}) == [(True, "")]
         started = time.monotonic()
         wait_until(lambda: last_stamp(buckets["/cdpr/state"]) >= END, 60, "14 s of lockstep",
