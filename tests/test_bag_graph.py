@@ -18,11 +18,11 @@ from typing import Any
 import numpy as np
 import pytest
 import yaml
+from _bag_helpers import embedded_typestore
 from cdpr_msgs.msg import CableForces, EndEffectorState, TrajectorySetpoint
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from rosbags.rosbag2 import Reader
-from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from cdpr_ros.graph import Graph, GraphClient, NodeProcess, wait_until
 
@@ -81,15 +81,6 @@ def check_against_received(got: dict[str, list[tuple]], received: dict[str, list
         assert have == want, (reader, topic)  # order and every value
     first = [r for r in got["/cdpr/state"] if r[0] == 0]
     assert first and set(first) == {r for r in received["/cdpr/state"] if r[0] == 0}, reader
-
-
-def embedded_typestore(reader: Reader):
-    """A typestore built only from the definitions stored in the bag."""
-    store = get_typestore(Stores.EMPTY)
-    for conn in reader.connections:
-        if conn.msgtype not in store.fielddefs:
-            store.register(get_types_from_msg(conn.msgdef.data, conn.msgtype))
-    return store
 
 
 def read_rosbags(path: Path) -> tuple[dict[str, list[tuple]], dict[str, list[int]]]:

@@ -22,13 +22,13 @@ import numpy as np
 import pytest
 import rclpy
 import yaml
+from _bag_helpers import embedded_typestore
 from cdpr_msgs.msg import EndEffectorState
 from geometry_msgs.msg import Twist
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from rosbags.rosbag2 import Reader
-from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Bool, String
 from std_srvs.srv import Trigger
@@ -197,15 +197,6 @@ def finish_publishing() -> None:
     # Not wait_for_all_acked: Fast DDS acks at its 3 s heartbeat. Over loopback the first send
     # arrives; this gives the recorder's executor time to store what it received.
     time.sleep(0.3)
-
-
-def embedded_typestore(reader: Reader):
-    """A typestore built only from the definitions stored in the bag."""
-    store = get_typestore(Stores.EMPTY)
-    for conn in reader.connections:
-        if conn.msgtype not in store.fielddefs:
-            store.register(get_types_from_msg(conn.msgdef.data, conn.msgtype))
-    return store
 
 
 # ---- recorder --------------------------------------------------------------------------------
