@@ -1,7 +1,7 @@
 """Gymnasium environment ``CDPR4-v0`` and a native batched SB3 ``VecEnv``.
 
-Both are views of one :class:`~cdpr_ros.task.CDPRTask`: the env is the N = 1 case, the VecEnv
-steps all N robots in one numpy call (no loop over sub-envs).
+Both are views of one :class:`~cdpr_ros.task.CDPRTask` (or its tracking variant): the env is
+the N = 1 case, the VecEnv steps all N robots in one numpy call (no loop over sub-envs).
 """
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvObs, Vec
 
 from cdpr_ros.robot import RobotDescription, load_robot
 from cdpr_ros.task import CDPRTask, TaskConfig
+from cdpr_ros.tracking_task import make_task
 
 ENV_ID = "CDPR4-v0"
 
@@ -50,7 +51,7 @@ class CDPREnv(gym.Env):
         config = config or TaskConfig()
         if options:
             config = config.with_options(**options)
-        self.task = CDPRTask(self.robot, config, n=1)
+        self.task = make_task(self.robot, config, n=1)
         self.observation_space, self.action_space = make_spaces(self.task)
 
     @property
@@ -82,7 +83,31 @@ class CDPREnv(gym.Env):
         return obs[0], float(reward[0]), bool(terminated[0]), bool(truncated[0]), info
 
 
-class CDPRVecEnv(VecEnv):
+class _InProcessVecEnv(VecEnv):
+    """What an SB3 VecEnv of robots stepped in this process answers about itself: attributes
+    and methods are the VecEnv's own, shared by every index; nothing is wrapped or rendered."""
+
+    def close(self) -> None:
+        pass
+
+    def get_attr(self, attr_name: str, indices=None) -> list[Any]:
+        return [getattr(self, attr_name) for _ in self._get_indices(indices)]
+
+    def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
+        setattr(self, attr_name, value)
+
+    def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs):
+        return [getattr(self, method_name)(*method_args, **method_kwargs)
+                for _ in self._get_indices(indices)]
+
+    def env_is_wrapped(self, wrapper_class, indices=None) -> list[bool]:
+        return [False for _ in self._get_indices(indices)]
+
+    def get_images(self):
+        return [None for _ in range(self.num_envs)]
+
+
+class CDPRVecEnv(_InProcessVecEnv):
     """N robots stepped in one batched call, auto-reset like SB3's VecEnvs."""
 
     def __init__(
@@ -94,7 +119,7 @@ class CDPRVecEnv(VecEnv):
     ) -> None:
         robot = load_robot() if robot is None else robot
         self.robot = load_robot(robot) if isinstance(robot, str) else robot
-        self.task = CDPRTask(self.robot, config or TaskConfig(), n=n_envs, seed=seed)
+        self.task = make_task(self.robot, config or TaskConfig(), n=n_envs, seed=seed)
         obs_space, action_space = make_spaces(self.task)
         self.render_mode = None
         super().__init__(n_envs, obs_space, action_space)
@@ -104,6 +129,10 @@ class CDPRVecEnv(VecEnv):
     @property
     def config(self) -> TaskConfig:
         return self.task.config
+
+    @property
+    def tasks(self) -> list[CDPRTask]:
+        return [self.task]
 
     def reset(self) -> VecEnvObs:
         if self._seed is not None:
@@ -131,28 +160,65 @@ class CDPRVecEnv(VecEnv):
             obs = self.task.reset(done)
         return obs, reward.astype(np.float32), done, infos
 
-    def close(self) -> None:
-        pass
-
     def seed(self, seed: int | None = None) -> Sequence[None | int]:
         self._seed = seed
         return [None if seed is None else seed + i for i in range(self.num_envs)]
 
-    def get_attr(self, attr_name: str, indices=None) -> list[Any]:
-        return [getattr(self, attr_name) for _ in self._get_indices(indices)]
 
-    def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
-        setattr(self, attr_name, value)
 
-    def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs):
-        return [getattr(self, method_name)(*method_args, **method_kwargs)
-                for _ in self._get_indices(indices)]
+class MultiRateVecEnv(_InProcessVecEnv):
+    """One VecEnv over groups of robots run at different control periods (``dts``), the
+    ``n_envs`` split evenly; the observation carries the period (``dt_obs``), so one policy
+    learns every rate. Each group is a :class:`CDPRVecEnv`; steps and resets are per group.
+    ``config.max_steps`` counts periods of ``config.dt``, so an episode lasts as long in
+    seconds at every rate."""
 
-    def env_is_wrapped(self, wrapper_class, indices=None) -> list[bool]:
-        return [False for _ in self._get_indices(indices)]
+    def __init__(
+        self,
+        n_envs: int,
+        dts: Sequence[float],
+        robot: RobotDescription | str | None = None,
+        config: TaskConfig | None = None,
+        seed: int | None = None,
+    ) -> None:
+        if not dts:
+            raise ValueError("dts must name at least one control period")
+        if n_envs < len(dts):
+            raise ValueError(f"need at least one env per rate: {n_envs} envs, {len(dts)} rates")
+        config = (config or TaskConfig()).with_options(dt_obs=True)
+        sizes = [n_envs // len(dts) + (i < n_envs % len(dts)) for i in range(len(dts))]
+        self.groups = [
+            CDPRVecEnv(size, robot, config.with_options(
+                dt=float(dt), max_steps=max(1, round(config.max_steps * config.dt / dt))),
+                None if seed is None else seed + 7919 * i)
+            for i, (size, dt) in enumerate(zip(sizes, dts, strict=True))]
+        self.bounds = np.cumsum([0] + sizes)
+        self.render_mode = None
+        first = self.groups[0]
+        super().__init__(n_envs, first.observation_space, first.action_space)
+        self._actions: np.ndarray | None = None
 
-    def get_images(self):
-        return [None for _ in range(self.num_envs)]
+    @property
+    def tasks(self) -> list[CDPRTask]:
+        return [g.task for g in self.groups]
+
+    def reset(self) -> VecEnvObs:
+        return np.concatenate([g.reset() for g in self.groups])
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = np.asarray(actions)
+
+    def step_wait(self) -> VecEnvStepReturn:
+        assert self._actions is not None, "step_async must be called first"
+        parts = [g.step(self._actions[a:b])
+                 for g, a, b in zip(self.groups, self.bounds[:-1], self.bounds[1:], strict=True)]
+        obs, rewards, dones, infos = zip(*parts, strict=True)
+        return (np.concatenate(obs), np.concatenate(rewards), np.concatenate(dones),
+                [info for group in infos for info in group])
+
+    def seed(self, seed: int | None = None) -> Sequence[None | int]:
+        return [None] * self.num_envs
+
 
 
 def register() -> None:

@@ -21,6 +21,7 @@ from cdpr_ros.robot import RobotDescription
 
 ActionType = Literal["continuous", "discrete"]
 TargetSampling = Literal["reachable", "paper"]
+TaskKind = Literal["reach", "track"]
 
 
 @dataclass(frozen=True)
@@ -31,24 +32,50 @@ class TaskConfig:
     with the paper's reward, leaving the box ends the per-step cost and is the best thing a
     policy that has not yet found the target can do; a penalty above the worst episode's
     accumulated cost removes that incentive (used for training, not for scoring).
+
+    ``task: track`` (:mod:`cdpr_ros.tracking_task`) replaces the paper's fixed targets with a
+    reference moving in time. ``target_error_gain`` ``k`` puts ``k (target - position)`` in the
+    observation's target slot instead of the target itself (a tracking policy needs millimetre
+    resolution of the error). ``dt_obs`` appends the control period (s) to the observation, for
+    a policy trained at several rates.
+
+    ``precision_bonus`` (0 in the paper) in [0, 1) scales the success reward by
+    ``1 - precision_bonus * d / (sqrt(3) tolerance)``: a target entered at its centre earns the
+    full reward, one entered at a corner of the tolerance box ``1 - precision_bonus`` of it.
+    The paper's protocol scores the error at the first step inside the box, so this asks the
+    policy for what is scored (training only).
     """
 
+    task: TaskKind = "reach"
     dt: float = 0.1
     mode: str = "fine"
     physics_dt: float = 1e-3
     max_steps: int = 32
     tolerance: float = 0.01
     success_reward: float = 10000.0
+    precision_bonus: float = 0.0
     out_of_bounds_penalty: float = 0.0
     action_type: ActionType = "continuous"
     discrete_levels: int = 11
     target_velocity_obs: bool = False
+    target_error_gain: float | None = None
+    dt_obs: bool = False
     target_sampling: TargetSampling = "reachable"
     curriculum_radius: float | None = None
     initial_speed: float = 0.0
+    track_max_speed: float = 0.6
+    track_error_scale: float = 0.002
     realism: Realism = field(default_factory=Realism)
 
     def __post_init__(self) -> None:
+        if self.task not in ("reach", "track"):
+            raise ValueError(f"task must be 'reach' or 'track', got {self.task!r}")
+        if self.task == "track" and not self.target_velocity_obs:
+            raise ValueError("task 'track' needs target_velocity_obs: true (12-D observation)")
+        if self.target_error_gain is not None and not self.target_error_gain > 0:
+            raise ValueError("target_error_gain must be positive or None")
+        if not self.track_max_speed >= 0 or not self.track_error_scale > 0:
+            raise ValueError("track_max_speed must be >= 0 and track_error_scale > 0")
         if not 0 < self.dt <= 2.0:
             raise ValueError(f"dt must be in (0, 2] s, got {self.dt}")
         if self.mode not in INTEGRATION_MODES:
@@ -65,6 +92,8 @@ class TaskConfig:
             raise ValueError("max_steps must be >= 1")
         if not self.tolerance > 0:
             raise ValueError("tolerance must be positive")
+        if not 0.0 <= self.precision_bonus < 1.0:
+            raise ValueError("precision_bonus must be in [0, 1)")
         if self.curriculum_radius is not None and not self.curriculum_radius > 0:
             raise ValueError("curriculum_radius must be positive or None")
         if not self.initial_speed >= 0:
@@ -75,7 +104,7 @@ class TaskConfig:
 
     @property
     def obs_dim(self) -> int:
-        return 12 if self.target_velocity_obs else 9
+        return (12 if self.target_velocity_obs else 9) + int(self.dt_obs)
 
 
 def actions_to_tensions(robot: RobotDescription, config: TaskConfig,
@@ -91,14 +120,21 @@ def actions_to_tensions(robot: RobotDescription, config: TaskConfig,
 
 def build_observation(robot: RobotDescription, config: TaskConfig, position: np.ndarray,
                       velocity: np.ndarray, target: np.ndarray,
-                      target_velocity: np.ndarray | None = None) -> np.ndarray:
-    """The policy input (..., 9) or (..., 12), float32: position, velocity (saturated at the
-    observation bounds, +-max_speed), target, [target velocity]."""
+                      target_velocity: np.ndarray | None = None,
+                      dt: float | None = None) -> np.ndarray:
+    """The policy input (..., 9), (..., 12) or one more with ``dt_obs``, float32: position,
+    velocity (saturated at the observation bounds, +-max_speed), target (or
+    ``target_error_gain * (target - position)``), [target velocity], [control period ``dt``,
+    default ``config.dt``]."""
     vmax = robot.max_speed
+    if config.target_error_gain is not None:
+        target = config.target_error_gain * (np.asarray(target) - position)
     parts = [position, np.clip(velocity, -vmax, vmax), target]
     if config.target_velocity_obs:
         tv = np.zeros_like(target) if target_velocity is None else target_velocity
         parts.append(np.clip(tv, -vmax, vmax))
+    if config.dt_obs:
+        parts.append(np.full(np.shape(position)[:-1] + (1,), config.dt if dt is None else dt))
     return np.concatenate(parts, axis=-1).astype(np.float32)
 
 
@@ -127,11 +163,18 @@ class CDPRTask:
     # ----------------------------------------------------------------- spaces
     def _obs_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         ws, tb, vmax = self.robot.workspace, self.robot.target_bounds, self.robot.max_speed
-        low = [ws.low, np.full(3, -vmax), tb.low]
-        high = [ws.high, np.full(3, vmax), tb.high]
+        t_low, t_high = tb.low, tb.high
+        if self.config.target_error_gain is not None:
+            k = self.config.target_error_gain
+            t_low, t_high = k * (tb.low - ws.high), k * (tb.high - ws.low)
+        low = [ws.low, np.full(3, -vmax), t_low]
+        high = [ws.high, np.full(3, vmax), t_high]
         if self.config.target_velocity_obs:
             low.append(np.full(3, -vmax))
             high.append(np.full(3, vmax))
+        if self.config.dt_obs:
+            low.append(np.zeros(1))
+            high.append(np.full(1, 2.0))
         return np.concatenate(low).astype(np.float32), np.concatenate(high).astype(np.float32)
 
     def action_to_tensions(self, actions: np.ndarray) -> np.ndarray:
@@ -219,6 +262,8 @@ class CDPRTask:
             self.plant.velocity[out] = old_v[out]
             self.plant.applied[out] = old_applied[out]
         reached = ~out & np.all(np.abs(self.plant.position - self.target) <= cfg.tolerance, axis=1)
-        reward = reward + np.where(reached, cfg.success_reward, 0.0)
+        bonus = cfg.success_reward * (
+            1.0 - cfg.precision_bonus * d_after / (np.sqrt(3.0) * cfg.tolerance))
+        reward = reward + np.where(reached, bonus, 0.0)
         terminated = reached | out
         return self.observation(), reward, terminated, truncated & ~terminated, reached, out

@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from cdpr_ros.env import CDPRVecEnv
+from cdpr_ros.env import CDPRVecEnv, MultiRateVecEnv
 from cdpr_ros.manifest import register_policy
 from cdpr_ros.robot import load_robot
 from cdpr_ros.schedules import cosine_warmup
@@ -38,10 +38,17 @@ class TrainSpec:
     policy_kwargs: dict[str, Any] = field(default_factory=dict)
     finetune: dict[str, Any] | None = None
     tolerance_curriculum: dict[str, float] | None = None
+    action_noise: dict[str, float] | None = None
+    reward_scale: float = 1.0
+    train_dts: list[float] | None = None
 
     def __post_init__(self) -> None:
         if self.algo not in ALGOS:
             raise ValueError(f"unknown algorithm {self.algo!r}; expected one of {ALGOS}")
+        if not self.reward_scale > 0:
+            raise ValueError("reward_scale must be positive")
+        if self.action_noise is not None and self.algo not in ("td3", "ddpg"):
+            raise ValueError("action_noise applies to td3 and ddpg only")
 
     @classmethod
     def from_yaml(cls, path: str | Path) -> TrainSpec:
@@ -66,6 +73,13 @@ def make_model(spec: TrainSpec, env: Any, lr0: float, device: str = "cpu"):
     from stable_baselines3 import DDPG, PPO, TD3
 
     classes = {"trpo": TRPO, "ppo": PPO, "ppo_discrete": PPO, "td3": TD3, "ddpg": DDPG}
+    extra: dict[str, Any] = {}
+    if spec.action_noise is not None:
+        from stable_baselines3.common.noise import NormalActionNoise
+
+        n = env.action_space.shape[0]
+        extra["action_noise"] = NormalActionNoise(
+            np.zeros(n), np.full(n, float(spec.action_noise["sigma"])))
     return classes[spec.algo](
         "MlpPolicy",
         env,
@@ -74,6 +88,7 @@ def make_model(spec: TrainSpec, env: Any, lr0: float, device: str = "cpu"):
         device=device,
         policy_kwargs=_policy_kwargs(spec.policy_kwargs) or None,
         verbose=0,
+        **extra,
         **spec.hyperparams,
     )
 
@@ -82,8 +97,35 @@ def _task_config(spec: TrainSpec, extra: dict[str, Any] | None = None) -> TaskCo
     options = dict(spec.env)
     if spec.algo == "ppo_discrete":
         options.setdefault("action_type", "discrete")
+    if spec.train_dts:
+        options["dt_obs"] = True
     options.update(extra or {})
     return TaskConfig(**options)
+
+
+def _make_env(spec: TrainSpec, robot: Any, config: TaskConfig, seed: int, monitor: Path) -> Any:
+    """The batched training env of ``spec`` (one rate, or ``train_dts``), monitored, with
+    rewards multiplied by ``reward_scale`` above the monitor (which logs raw rewards)."""
+    from stable_baselines3.common.vec_env import VecEnvWrapper, VecMonitor
+
+    if spec.train_dts:
+        venv: Any = MultiRateVecEnv(spec.n_envs, spec.train_dts, robot, config, seed=seed)
+    else:
+        venv = CDPRVecEnv(spec.n_envs, robot, config, seed=seed)
+    env = VecMonitor(venv, filename=str(monitor))
+    scale = spec.reward_scale
+    if scale == 1.0:
+        return env
+
+    class ScaleReward(VecEnvWrapper):
+        def reset(self):
+            return self.venv.reset()
+
+        def step_wait(self):
+            obs, reward, done, infos = self.venv.step_wait()
+            return obs, reward * np.float32(scale), done, infos
+
+    return ScaleReward(env)  # for off-policy critics: +10000 makes raw Q-values of order 1e4
 
 
 def _wall_time_callback(limit_s: float | None):
@@ -99,32 +141,27 @@ def _wall_time_callback(limit_s: float | None):
     return WallTime()
 
 
-def _tolerance_callback(curriculum: dict[str, float] | None, steps: int,
-                        limit_s: float | None):
+def _tolerance_callback(curriculum: dict[str, float] | None, steps: int):
     """Shrink the success tolerance geometrically from ``start`` to ``end`` (m) over the
-    first ``fraction`` of the stage (by steps or wall time, whichever is further along), so
-    the +10000 of a reached target is found early and then asked for at full precision."""
+    first ``fraction`` of the stage's steps, so the +10000 of a reached target is found early
+    and then asked for at full precision. Driven by steps only, so a run is reproducible from
+    its seed (the wall-time limit is only a safety stop)."""
     from stable_baselines3.common.callbacks import BaseCallback
 
     class Tolerance(BaseCallback):
         def _on_training_start(self) -> None:
-            self.t0 = time.monotonic()
             self.first = self.model.num_timesteps
-            env = self.training_env
-            while not hasattr(env, "task"):
-                env = env.venv
-            self.task = env.task
+            self.tasks = self.training_env.get_attr("tasks", [0])[0]
 
         def _on_step(self) -> bool:
             if curriculum is None:
                 return True
             done = (self.model.num_timesteps - self.first) / steps
-            if limit_s:
-                done = max(done, (time.monotonic() - self.t0) / limit_s)
             x = min(1.0, done / curriculum.get("fraction", 0.5))
             tol = curriculum["start"] * (curriculum["end"] / curriculum["start"]) ** x
-            if abs(tol - self.task.config.tolerance) > 1e-6:
-                self.task.config = self.task.config.with_options(tolerance=tol)
+            for task in self.tasks:
+                if abs(tol - task.config.tolerance) > 1e-6:
+                    task.config = task.config.with_options(tolerance=tol)
             return True
 
     return Tolerance()
@@ -137,7 +174,7 @@ def _learn(model, steps: int, limit_s: float | None, progress: bool,
     t0 = time.monotonic()
     start = model.num_timesteps
     callbacks = CallbackList([_wall_time_callback(limit_s),
-                              _tolerance_callback(curriculum, steps, limit_s)])
+                              _tolerance_callback(curriculum, steps)])
     model.learn(steps, callback=callbacks, progress_bar=progress, reset_num_timesteps=False)
     return model.num_timesteps - start, time.monotonic() - t0
 
@@ -188,7 +225,6 @@ def train(
 ) -> dict[str, Any]:
     """Train ``spec``, save ``out_dir/<name>.zip`` and register it in the manifest."""
     import torch
-    from stable_baselines3.common.vec_env import VecMonitor
 
     torch.set_num_threads(threads)
     robot = load_robot(spec.robot)
@@ -198,8 +234,7 @@ def train(
     limit = spec.wall_time_limit_s if wall_time_limit_s is None else wall_time_limit_s
 
     config = _task_config(spec)
-    env = VecMonitor(CDPRVecEnv(spec.n_envs, robot, config, seed=spec.seed),
-                     filename=str(log_dir / "monitor_main"))
+    env = _make_env(spec, robot, config, spec.seed, log_dir / "monitor_main")
     model = make_model(spec, env, spec.lr0)
     done_steps, wall = _learn(model, steps, limit, progress, spec.tolerance_curriculum)
     stages = [{"stage": "main", "steps": done_steps, "wall_time_s": round(wall, 1),
@@ -209,8 +244,7 @@ def train(
     if finetune and spec.finetune and total_timesteps is None:
         ft = spec.finetune
         config = _task_config(spec, ft.get("env"))
-        ft_env = VecMonitor(CDPRVecEnv(spec.n_envs, robot, config, seed=spec.seed + 1000),
-                            filename=str(log_dir / "monitor_finetune"))
+        ft_env = _make_env(spec, robot, config, spec.seed + 1000, log_dir / "monitor_finetune")
         model.set_env(ft_env)
         model.learning_rate = cosine_warmup(float(ft.get("lr0", spec.lr0)))
         model._setup_lr_schedule()
@@ -234,7 +268,8 @@ def train(
         seed=spec.seed,
         stages=stages,
         hyperparams={"n_envs": spec.n_envs, "lr0": spec.lr0, **spec.hyperparams,
-                     "policy_kwargs": spec.policy_kwargs},
+                     "policy_kwargs": spec.policy_kwargs, "action_noise": spec.action_noise,
+                     "reward_scale": spec.reward_scale},
     )
     (log_dir / "train_summary.json").write_text(json.dumps(entry, indent=2))
     return entry

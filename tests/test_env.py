@@ -137,3 +137,18 @@ def test_bad_options_are_rejected():
         TaskConfig(dt=0.0)
     with pytest.raises(ValueError, match="action_type"):
         CDPREnv(action_type="binary")
+
+
+def test_precision_bonus_pays_for_entering_near_the_centre():
+    p0 = np.array([0.0, 0.0, 1.0])
+    rewards = []
+    for offset in (0.0, 0.009):
+        task = CDPRTask(ROBOT, TaskConfig(precision_bonus=0.5))
+        task.set_state(p0[None], np.zeros((1, 3)), (p0 + offset)[None])
+        _, reward, terminated, _, reached, _ = task.step_tensions(static_tensions(ROBOT, p0[None]))
+        assert terminated[0] and reached[0]
+        rewards.append(reward[0])
+    d = np.linalg.norm(task.plant.position[0] - (p0 + 0.009))
+    assert rewards[0] > 9990
+    assert rewards[0] - rewards[1] == pytest.approx(
+        10000 * 0.5 * (d / (np.sqrt(3) * 0.01)), rel=0.01)

@@ -24,16 +24,18 @@ def test_cosine_warmup_matches_reference_formula():
     assert schedule(0.0) == pytest.approx(0.1 * lr0)
 
 
-@pytest.mark.parametrize("algo", ["trpo", "ppo_discrete", "td3"])
+@pytest.mark.parametrize("algo", ["trpo", "ppo_discrete", "td3", "ppo_track", "ppo_multirate"])
 def test_tiny_training_saves_registers_and_loads(tmp_path, algo):
     spec = TrainSpec.from_yaml(config_dir() / "train" / f"{algo}.yaml")
     spec.n_envs = 8
     spec.name = f"tiny_{algo}"
     if algo == "td3":
         spec.hyperparams.update(learning_starts=100, buffer_size=5000)
+    if spec.train_dts:
+        spec.n_envs = 2 * len(spec.train_dts)
     entry = train(spec, tmp_path / "policies", tmp_path / "log", total_timesteps=1024,
                   progress=False)
-    assert entry["steps"] >= 1024 and entry["algo"] == algo
+    assert entry["steps"] >= 1024 and entry["algo"] == spec.algo
     assert (tmp_path / "log" / "monitor_main.monitor.csv").is_file()
     model, loaded = load_policy(f"tiny_{algo}", tmp_path / "policies")
     assert loaded["sha256"] == entry["sha256"]
@@ -43,6 +45,7 @@ def test_tiny_training_saves_registers_and_loads(tmp_path, algo):
     t = controller.compute(State(np.zeros(3) + [0, 0, 1.0], np.zeros(3)),
                            Setpoint(np.array([0.1, 0.0, 1.0])), 0.1)
     assert t.shape == (4,)
+    assert controller.config.dt_obs == bool(spec.train_dts)
 
 
 def test_unknown_algorithm_rejected():

@@ -158,15 +158,16 @@ class PolicyController:
     def reset(self) -> None:
         pass
 
-    def observation(self, state: State, setpoint: Setpoint) -> np.ndarray:
+    def observation(self, state: State, setpoint: Setpoint,
+                    dt: float | None = None) -> np.ndarray:
         return build_observation(self.robot, self.config, np.asarray(state.position),
                                  np.asarray(state.velocity), np.asarray(setpoint.position),
-                                 np.asarray(setpoint.velocity))
+                                 np.asarray(setpoint.velocity), dt)
 
     def action(self, obs: np.ndarray) -> np.ndarray:
         return self.fast(obs)
 
     def compute(self, state: State, setpoint: Setpoint, dt: float) -> np.ndarray:
-        action = self.fast(self.observation(state, setpoint))
+        action = self.fast(self.observation(state, setpoint, dt))
         return np.clip(actions_to_tensions(self.robot, self.config, action),
                        self.robot.tension_min, self.robot.tension_max)
