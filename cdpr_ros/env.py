@@ -171,7 +171,7 @@ class MultiRateVecEnv(_InProcessVecEnv):
     ``n_envs`` split evenly; the observation carries the period (``dt_obs``), so one policy
     learns every rate. Each group is a :class:`CDPRVecEnv`; steps and resets are per group.
     ``config.max_steps`` counts periods of ``config.dt``, so an episode lasts as long in
-    seconds at every rate."""
+    seconds at every rate; ``config.max_latency`` is capped at half of each period."""
 
     def __init__(
         self,
@@ -189,7 +189,8 @@ class MultiRateVecEnv(_InProcessVecEnv):
         sizes = [n_envs // len(dts) + (i < n_envs % len(dts)) for i in range(len(dts))]
         self.groups = [
             CDPRVecEnv(size, robot, config.with_options(
-                dt=float(dt), max_steps=max(1, round(config.max_steps * config.dt / dt))),
+                dt=float(dt), max_steps=max(1, round(config.max_steps * config.dt / dt)),
+                max_latency=min(config.max_latency, 0.5 * dt)),
                 None if seed is None else seed + 7919 * i)
             for i, (size, dt) in enumerate(zip(sizes, dts, strict=True))]
         self.bounds = np.cumsum([0] + sizes)

@@ -17,7 +17,8 @@ from cdpr_ros.manifest import read_manifest
 from cdpr_ros.reporting import write_table
 from cdpr_ros.robot import load_robot
 
-CONTROLLER_ORDER = ("ddpg", "td3", "ppo", "ppo_discrete", "trpo", "pid")
+CONTROLLER_ORDER = ("ddpg", "td3", "ppo", "ppo_discrete", "trpo", "ppo_track", "ppo_multirate",
+                    "pid")
 TRAJECTORIES = ("circle", "spiral1", "spiral2")
 # Table 1 of the paper (RMS, m). Their PID row came from another set-up (REFERENCE.md).
 PAPER_TABLE = {
@@ -76,8 +77,10 @@ def tracking_table(out: Path, controllers: list[str], mode: str) -> dict:
         "Timed tracking at 10 Hz: the reference moves in time (circle once in 10 s, each "
         "spiral in 30 s, 2 s smooth start and stop), error |p(t) - p_ref(t)| at every control "
         "instant over the trajectory plus 2 s; same budget for every controller.",
-        "The RL policies were trained to reach fixed targets (the paper's task) and see the "
-        "moving reference only as a target: they lag it.",
+        "ddpg, td3, ppo, ppo_discrete and trpo were trained to reach fixed targets (the "
+        "paper's task) and see the moving reference only as a target: they lag it. ppo_track "
+        "and ppo_multirate were trained to track moving references (cdpr_ros.tracking_task) "
+        "and see the reference velocity.",
     ]
     write_table(out / "tracking_table", table,
                 [("controller", "controller"), ("trajectory", "trajectory"),
@@ -146,21 +149,28 @@ def robustness(out: Path, controllers: list[str], mode: str) -> dict:
     return result
 
 
+def measure_metrics(policy: str, mode: str = "fine") -> dict[str, float]:
+    """The manifest's metrics of one policy (name or zip path): waypoint RMS on the three
+    trajectories and timed RMS on the circle, at dt = 0.1 s (m, rounded to 1 um)."""
+    robot = load_robot()
+    waypoint, _ = _evaluate([policy], list(TRAJECTORIES), "waypoint", 0.1, mode, robot)
+    timed, _ = _evaluate([policy], ["circle"], "timed", 0.1, mode, robot)
+    metrics = {f"waypoint_{r['trajectory']}_rms_m": round(r["rms_m"], 6)
+               for r in waypoint["rows"]}
+    metrics["timed_circle_rms_m"] = round(timed["rows"][0]["rms_m"], 6)
+    return metrics
+
+
 def policy_metrics(out: Path, controllers: list[str], mode: str) -> dict:
     """Write each shipped policy's metrics into the manifest, with test thresholds (5 % and
     0.5 mm over what was measured) that ``tests/test_policies.py`` holds the zips to."""
     from cdpr_ros.manifest import write_manifest
     from cdpr_ros.paths import policies_dir
 
-    robot = load_robot()
     data = read_manifest()
     names = [c for c in controllers if c in data["policies"]]
     for name in names:
-        waypoint, _ = _evaluate([name], list(TRAJECTORIES), "waypoint", 0.1, mode, robot)
-        timed, _ = _evaluate([name], ["circle"], "timed", 0.1, mode, robot)
-        metrics = {f"waypoint_{r['trajectory']}_rms_m": round(r["rms_m"], 6)
-                   for r in waypoint["rows"]}
-        metrics["timed_circle_rms_m"] = round(timed["rows"][0]["rms_m"], 6)
+        metrics = measure_metrics(name, mode)
         entry = data["policies"][name]
         entry["metrics"] = metrics
         entry["thresholds"] = {k: round(v * 1.05 + 0.0005, 6) for k, v in metrics.items()}

@@ -37,7 +37,9 @@ class TaskConfig:
     reference moving in time. ``target_error_gain`` ``k`` puts ``k (target - position)`` in the
     observation's target slot instead of the target itself (a tracking policy needs millimetre
     resolution of the error). ``dt_obs`` appends the control period (s) to the observation, for
-    a policy trained at several rates.
+    a policy trained at several rates. ``max_latency`` (training only, 0 in the paper) holds the
+    previous command for a random ``U(0, max_latency)`` seconds of each period before the new
+    one, as a real graph does (states arrive at their own rate, DDS takes its time).
 
     ``precision_bonus`` (0 in the paper) in [0, 1) scales the success reward by
     ``1 - precision_bonus * d / (sqrt(3) tolerance)``: a target entered at its centre earns the
@@ -65,6 +67,7 @@ class TaskConfig:
     initial_speed: float = 0.0
     track_max_speed: float = 0.6
     track_error_scale: float = 0.002
+    max_latency: float = 0.0
     realism: Realism = field(default_factory=Realism)
 
     def __post_init__(self) -> None:
@@ -76,6 +79,8 @@ class TaskConfig:
             raise ValueError("target_error_gain must be positive or None")
         if not self.track_max_speed >= 0 or not self.track_error_scale > 0:
             raise ValueError("track_max_speed must be >= 0 and track_error_scale > 0")
+        if not 0.0 <= self.max_latency < self.dt:
+            raise ValueError("max_latency must be in [0, dt)")
         if not 0 < self.dt <= 2.0:
             raise ValueError(f"dt must be in (0, 2] s, got {self.dt}")
         if self.mode not in INTEGRATION_MODES:

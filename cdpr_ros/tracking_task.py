@@ -10,8 +10,9 @@ near the reference, moving with it. The observation carries the reference positi
 velocity at the current control instant (12-D); the reward is
 ``-ln(1 + e / track_error_scale)`` with ``e`` the distance to the reference at the next
 instant, which is what timed tracking scores
-(:func:`cdpr_ros.evaluation.run_timed`). Leaving the bounds terminates the episode with
-``out_of_bounds_penalty``; episodes are truncated after ``max_steps`` steps.
+(:func:`cdpr_ros.evaluation.run_timed`). With ``max_latency`` each new command starts a random
+fraction of the period late (the previous one holds until then). Leaving the bounds terminates
+the episode with ``out_of_bounds_penalty``; episodes are truncated after ``max_steps`` steps.
 """
 
 from __future__ import annotations
@@ -121,7 +122,10 @@ class TrackingTask(CDPRTask):
         cfg = self.config
         truncated = self.steps >= cfg.max_steps - 1
         old_p, old_v = self.plant.position.copy(), self.plant.velocity.copy()
-        self.plant.step(tensions, cfg.dt)
+        latency = self.rng.uniform(0.0, cfg.max_latency) if cfg.max_latency else 0.0
+        if latency > 0.0:  # the previous command still acts for a while (training only)
+            self.plant.step(self.plant.applied.copy(), latency)
+        self.plant.step(tensions, cfg.dt - latency)
         self.steps += 1
         self.time += cfg.dt
         self.target, self.target_velocity = self.references.sample(self.time)

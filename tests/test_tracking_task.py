@@ -107,3 +107,22 @@ def test_multirate_vecenv_runs_each_group_at_its_period():
     np.testing.assert_allclose([t.time[0] for t in env.tasks], dts)
     with pytest.raises(ValueError, match="one env per rate"):
         MultiRateVecEnv(2, dts, ROBOT, TRACK)
+
+
+def test_latency_holds_the_previous_command_first():
+    cfg = TRACK.with_options(max_latency=0.05)
+    a, b = TrackingTask(ROBOT, cfg, n=1, seed=5), TrackingTask(ROBOT, TRACK, n=1, seed=5)
+    a.reset()
+    b.reset()
+    hold = np.full((1, 4), 6.0)
+    for task in (a, b):
+        task.plant.applied[:] = hold  # the command before: same as the new one
+        task.step_tensions(hold)
+    np.testing.assert_allclose(a.plant.position, b.plant.position, atol=1e-12)
+    a.step_tensions(np.full((1, 4), 9.0))
+    b.step_tensions(np.full((1, 4), 9.0))
+    assert np.linalg.norm(a.plant.position - b.plant.position) > 1e-5  # 6 N held a while longer
+    with pytest.raises(ValueError, match="max_latency"):
+        TRACK.with_options(max_latency=0.1)
+    rates = MultiRateVecEnv(4, [0.02, 0.1], ROBOT, cfg)
+    assert [t.config.max_latency for t in rates.tasks] == [0.01, 0.05]

@@ -21,8 +21,6 @@ from cdpr_ros.paths import policies_dir
 from cdpr_ros.robot import RobotDescription
 from cdpr_ros.task import TaskConfig, actions_to_tensions, build_observation
 
-POLICY_NAMES = ("trpo", "ppo", "ppo_discrete", "ddpg", "td3")
-
 
 def _algo_class(algo: str):
     from sb3_contrib import TRPO

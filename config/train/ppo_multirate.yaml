@@ -19,6 +19,7 @@ env:
   track_max_speed: 0.6
   track_error_scale: 0.002
   out_of_bounds_penalty: 300.0
+  max_latency: 0.03
 hyperparams:
   n_steps: 32
   batch_size: 4096

@@ -2,7 +2,8 @@
 # Not in the paper: its policies reach fixed targets and lag a moving reference by ~6 cm.
 # Random smooth references up to 0.6 m/s, 12-D observation (reference velocity included, the
 # target slot holding 10 x the position error), reward -ln(1 + e / 2 mm) on the distance e
-# to the reference at the next control instant, 100-step episodes.
+# to the reference at the next control instant, 100-step episodes; each command starts up to
+# 30 ms late (random), as in a real graph (a policy trained without it lost 2 cm at 20 ms).
 algo: ppo
 name: ppo_track
 seed: 1
@@ -20,6 +21,7 @@ env:
   track_max_speed: 0.6
   track_error_scale: 0.002
   out_of_bounds_penalty: 300.0
+  max_latency: 0.03
 hyperparams:
   n_steps: 32
   batch_size: 4096
