@@ -14,6 +14,10 @@ pid_controller:
     output_topic: cdpr/pid/cable_forces
     controller_name: pid
     use_tuned_gains: true
+ppo_track:
+  ros__parameters:
+    control_rate: 10.0
+    policy: ppo_track
 trpo:
   ros__parameters:
     control_rate: 10.0

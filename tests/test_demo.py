@@ -47,12 +47,13 @@ def test_demo_runs_and_reports(tmp_path, ros_env):
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     segments = summary["segments"]
     assert [(s["controller"], s["trajectory"]) for s in segments] == [
-        ("pid", "circle"), ("trpo", "circle"), ("pid", "spiral2")]
+        ("pid", "circle"), ("ppo_track", "circle"), ("pid", "spiral2")]
     for seg in segments:
         assert seg["control_rate_hz"] == 10.0
         assert seg["commands"] > 0 and seg["gaps"] == 0
         assert seg["sources"] == [seg["controller"]], out  # only the active controller drove it
     assert segments[0]["rms_m"] < 0.005  # PID tracks the circle within millimetres
+    assert segments[1]["rms_m"] < 0.01  # and so does the tracking policy
     assert summary["sim_node"]["rejected"] == "0"
     assert (tmp_path / "run" / "tracking.png").stat().st_size > 20_000
     assert "| pid " in out and "gaps" in out
@@ -75,12 +76,12 @@ def check_bag(run: Path, summary: dict, out: str) -> None:
     assert not (bag / ".active").exists()  # every split closed
     assert set(counts) == {"/cdpr/state", "/cdpr/cable_forces", "/cdpr/setpoint",
                            "/cdpr/active_controller", "/cdpr/pid/cable_forces",
-                           "/cdpr/trpo/cable_forces"}
+                           "/cdpr/ppo_track/cable_forces"}
     assert stored == sum(counts.values())
     assert counts["/cdpr/state"] > 1000  # 100 Hz over the run
     # every command of the scored segments, and those of the moves and the set-up
     assert counts["/cdpr/cable_forces"] >= sum(s["commands"] for s in summary["segments"])
-    assert counts["/cdpr/active_controller"] >= 3  # pid -> trpo -> pid
+    assert counts["/cdpr/active_controller"] >= 3  # pid -> ppo_track -> pid
 
 
 def test_demo_ctrl_c_leaves_nothing_running(tmp_path, ros_env):

@@ -8,11 +8,11 @@ import shutil
 import numpy as np
 import pytest
 
-from cdpr_ros.controllers.policy import FastPolicy, PolicyController, load_policy
+from cdpr_ros.controllers.policy import FastPolicy, PolicyController, config_from_entry, load_policy
 from cdpr_ros.manifest import PolicyError, read_manifest
 from cdpr_ros.paths import policies_dir
 from cdpr_ros.robot import load_robot
-from cdpr_ros.task import CDPRTask
+from cdpr_ros.tracking_task import make_task
 
 ROBOT = load_robot()
 SHIPPED = sorted(read_manifest()["policies"])
@@ -26,7 +26,7 @@ def test_at_least_one_policy_ships():
 def test_fast_path_equals_predict(name):
     model, entry = load_policy(name)
     fast = FastPolicy(model)
-    task = CDPRTask(ROBOT, n=256, seed=0)
+    task = make_task(ROBOT, config_from_entry(entry), n=256, seed=0)
     obs = task.reset()
     want, _ = model.predict(obs, deterministic=True)
     got = fast(obs)
@@ -41,11 +41,13 @@ def test_fast_path_equals_predict(name):
 @pytest.mark.parametrize("name", SHIPPED)
 def test_manifest_entry_describes_the_zip(name):
     model, entry = load_policy(name)
-    assert entry["dt"] == 0.1 and entry["integration_mode"] in ("fine", "paper")
+    config = config_from_entry(entry)
+    assert entry["dt"] == config.dt and entry["integration_mode"] in ("fine", "paper")
     assert entry["steps"] > 0 and entry["wall_time_s"] > 0
-    assert entry["observation_space"]["shape"] == [9]
+    assert entry["observation_space"]["shape"] == [config.obs_dim]
+    assert config.obs_dim == (12 if config.task == "track" else 9)
     controller = PolicyController.from_name(ROBOT, name)
-    t = controller.compute(*_state_and_setpoint(), 0.1)
+    t = controller.compute(*_state_and_setpoint(), config.dt)
     assert t.shape == (4,) and np.all((t >= 0) & (t <= 15))
 
 

@@ -24,9 +24,12 @@ def test_cosine_warmup_matches_reference_formula():
     assert schedule(0.0) == pytest.approx(0.1 * lr0)
 
 
-@pytest.mark.parametrize("algo", ["trpo", "ppo_discrete", "td3", "ppo_track", "ppo_multirate"])
+@pytest.mark.parametrize("algo", ["trpo", "ppo_discrete", "td3", "ppo_track", "multirate"])
 def test_tiny_training_saves_registers_and_loads(tmp_path, algo):
-    spec = TrainSpec.from_yaml(config_dir() / "train" / f"{algo}.yaml")
+    name = "ppo_track" if algo == "multirate" else algo
+    spec = TrainSpec.from_yaml(config_dir() / "train" / f"{name}.yaml")
+    if algo == "multirate":
+        spec.train_dts = [0.05, 0.1, 0.3]
     spec.n_envs = 8
     spec.name = f"tiny_{algo}"
     if algo == "td3":

@@ -2,8 +2,9 @@
 # Not in the paper: its policies reach fixed targets and lag a moving reference by ~6 cm.
 # Random smooth references up to 0.6 m/s, 12-D observation (reference velocity included, the
 # target slot holding 10 x the position error), reward -ln(1 + e / 2 mm) on the distance e
-# to the reference at the next control instant, 100-step episodes; each command starts up to
-# 30 ms late (random), as in a real graph (a policy trained without it lost 2 cm at 20 ms).
+# to the reference at the next control instant, 100-step episodes. No command latency in
+# training (max_latency: 0.03 gave 5.1 mm instead of 2.4 mm on the circle, and still lost
+# 3.6 cm at 30 ms): this policy wants a command applied within ~10 ms of its state.
 algo: ppo
 name: ppo_track
 seed: 1
@@ -21,7 +22,6 @@ env:
   track_max_speed: 0.6
   track_error_scale: 0.002
   out_of_bounds_penalty: 300.0
-  max_latency: 0.03
 hyperparams:
   n_steps: 32
   batch_size: 4096
