@@ -17,8 +17,8 @@ from cdpr_ros.manifest import read_manifest
 from cdpr_ros.reporting import write_table
 from cdpr_ros.robot import load_robot
 
-CONTROLLER_ORDER = ("ddpg", "td3", "ppo", "ppo_discrete", "trpo", "ppo_track", "ppo_multirate",
-                    "pid")
+CONTROLLER_ORDER = ("ddpg", "td3", "ppo", "ppo_discrete", "trpo", "trpo_track", "ppo_track",
+                    "ppo_track_slow", "pid")
 TRAJECTORIES = ("circle", "spiral1", "spiral2")
 # Table 1 of the paper (RMS, m). Their PID row came from another set-up (REFERENCE.md).
 PAPER_TABLE = {
@@ -78,9 +78,9 @@ def tracking_table(out: Path, controllers: list[str], mode: str) -> dict:
         "spiral in 30 s, 2 s smooth start and stop), error |p(t) - p_ref(t)| at every control "
         "instant over the trajectory plus 2 s; same budget for every controller.",
         "ddpg, td3, ppo, ppo_discrete and trpo were trained to reach fixed targets (the "
-        "paper's task) and see the moving reference only as a target: they lag it. ppo_track "
-        "and ppo_multirate were trained to track moving references (cdpr_ros.tracking_task) "
-        "and see the reference velocity.",
+        "paper's task) and see the moving reference only as a target: they lag it. trpo_track, ppo_track "
+        "and ppo_track_slow (trained at dt = 0.3 s) were trained to track moving references "
+        "(cdpr_ros.tracking_task) and see the reference velocity.",
     ]
     write_table(out / "tracking_table", table,
                 [("controller", "controller"), ("trajectory", "trajectory"),

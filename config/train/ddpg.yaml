@@ -1,5 +1,5 @@
 # Real DDPG (SB3): one critic, no target smoothing or delayed actor updates; otherwise the
-# TD3 run's networks, budget, action noise and reward scale, for an honest comparison.
+# TD3 run's task, networks, budget, action noise and reward scale, for an honest comparison.
 algo: ddpg
 name: ddpg
 seed: 1
@@ -7,14 +7,19 @@ n_envs: 16
 total_timesteps: 2_000_000
 wall_time_limit_s: 1560
 lr0: 1.0e-3
-reward_scale: 0.001
-action_noise: {sigma: 0.2}
+reward_scale: 0.1
+action_noise: {sigma: 0.1}
 env:
+  task: track
   dt: 0.1
   mode: fine
-  out_of_bounds_penalty: 200.0
-# Training only: success tolerance from 5 cm down to the paper's 1 cm over 60 % of the run.
-tolerance_curriculum: {start: 0.05, end: 0.01, fraction: 0.6}
+  max_steps: 100
+  target_velocity_obs: true
+  target_error_gain: 10.0
+  track_max_speed: 0.6
+  track_error_scale: 0.002
+  out_of_bounds_penalty: 300.0
+  max_latency: 0.03
 hyperparams:
   buffer_size: 1_000_000
   batch_size: 256
