@@ -26,13 +26,13 @@ def median_time(fn: Callable[[], object], number: int, repeat: int) -> float:
 
 
 def bench_policy(name: str, repeat: int) -> dict:
-    from cdpr_ros.controllers.policy import FastPolicy, load_policy
+    from cdpr_ros.controllers.policy import FastPolicy, config_from_entry, load_policy
     from cdpr_ros.robot import load_robot
-    from cdpr_ros.task import CDPRTask
+    from cdpr_ros.tracking_task import make_task
 
-    model, _ = load_policy(name)
+    model, entry = load_policy(name)
     fast = FastPolicy(model)
-    obs = CDPRTask(load_robot(), n=1, seed=0).reset()[0]
+    obs = make_task(load_robot(), config_from_entry(entry), n=1, seed=0).reset()[0]
     predict = median_time(lambda: model.predict(obs, deterministic=True), 200, repeat)
     numpy_path = median_time(lambda: fast(obs), 2000, repeat)
     return {"policy": name, "predict_us": predict * 1e6, "fast_us": numpy_path * 1e6,
@@ -86,7 +86,7 @@ def main() -> int:
                "env": bench_env(args.repeat)}
     print(f"policy inference, one observation (median of {args.repeat}):")
     for r in results["policies"]:
-        print(f"  {r['policy']:<13} SB3 predict {r['predict_us']:7.1f} us   "
+        print(f"  {r['policy']:<15} SB3 predict {r['predict_us']:7.1f} us   "
               f"FastPolicy {r['fast_us']:6.1f} us   x{r['speedup']:.1f}")
     env = results["env"]
     print("environment steps per second (dt = 0.1 s, fine physics, 1 ms sub-steps):")
