@@ -27,6 +27,11 @@ PAPER_TABLE = {
     "trpo": {"circle": 0.0075, "spiral1": 0.0079, "spiral2": 0.0084},
     "pid": {"circle": 0.0489, "spiral1": 0.0149, "spiral2": 0.0167},
 }
+# Which paper row each of our controllers is compared with: its algorithm's. The paper's "DDPG"
+# was TD3 (REFERENCE.md), so td3 and real DDPG are both set beside it.
+PAPER_ROW = {"ddpg": "ddpg", "td3": "ddpg", "ppo": "ppo", "ppo_discrete": "ppo",
+             "ppo_track": "ppo", "ppo_track_slow": "ppo", "trpo": "trpo", "trpo_track": "trpo",
+             "pid": "pid"}
 SWEEP_DTS = (0.02, 0.05, 0.1, 0.2, 0.3, 0.5)
 CONDITIONS = {
     "nominal": Realism(),
@@ -53,7 +58,8 @@ def paper_table(out: Path, controllers: list[str], mode: str) -> dict:
     robot = load_robot()
     table, _ = _evaluate(controllers, list(TRAJECTORIES), "waypoint", 0.1, mode, robot)
     for row in table["rows"]:
-        row["paper_rms_m"] = PAPER_TABLE.get(row["controller"], {}).get(row["trajectory"])
+        paper_row = PAPER_TABLE.get(PAPER_ROW.get(row["controller"], ""), {})
+        row["paper_rms_m"] = paper_row.get(row["trajectory"])
     table["notes"] = [
         "Waypoint protocol of the paper: up to 32 steps of 0.1 s per waypoint, or until within "
         "1 cm on every axis; error |p - w_k| at that moment; RMS over [0, e_1, ..., e_K].",
@@ -61,7 +67,8 @@ def paper_table(out: Path, controllers: list[str], mode: str) -> dict:
         "of 60 points per segment (the paper used 120 for TRPO), circle of 20 points.",
         "The paper's PID row came from another set-up (dt 1/60 s, unlimited forces, 100 steps "
         "per waypoint, 600-point spirals, RMS over every step): not comparable.",
-        "The paper's DDPG is SB3's TD3 without action noise: compare it with our td3 row.",
+        "Each row's paper RMS is its algorithm's row in the paper. The paper's DDPG is SB3's "
+        "TD3 without action noise, so td3 and our real ddpg are both set beside it.",
     ]
     write_table(out / "paper_table", table,
                 [("controller", "controller"), ("trajectory", "trajectory"),
@@ -77,9 +84,9 @@ def tracking_table(out: Path, controllers: list[str], mode: str) -> dict:
         "Timed tracking at 10 Hz: the reference moves in time (circle once in 10 s, each "
         "spiral in 30 s, 2 s smooth start and stop), error |p(t) - p_ref(t)| at every control "
         "instant over the trajectory plus 2 s; same budget for every controller.",
-        "ddpg, td3, ppo, ppo_discrete and trpo were trained to reach fixed targets (the "
-        "paper's task) and see the moving reference only as a target: they lag it. trpo_track, ppo_track "
-        "and ppo_track_slow (trained at dt = 0.3 s) were trained to track moving references "
+        "ppo, ppo_discrete and trpo were trained to reach fixed targets (the paper's task) and "
+        "see the moving reference only as a target: they lag it. td3, ddpg, trpo_track, "
+        "ppo_track and ppo_track_slow (at dt = 0.3 s) were trained to track moving references "
         "(cdpr_ros.tracking_task) and see the reference velocity.",
     ]
     write_table(out / "tracking_table", table,
