@@ -5,7 +5,8 @@
 Trains ``config/train/<name>.yaml`` into ``runs/reproduce/<name>`` (training is driven by
 steps, so the wall-time limit must not be reached), measures the manifest's metrics, and
 compares them with ``policies/manifest.json``: every metric within ``--tolerance`` metres.
-It also says whether the network weights are identical. Writes ``report.json`` there.
+It also says whether the network weights are identical. Writes the report to
+``results/reproduction/<name>.json``.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("name")
     parser.add_argument("--tolerance", type=float, default=0.0005, help="metres")
     parser.add_argument("--out", type=Path, default=Path("runs/reproduce"))
+    parser.add_argument("--report-dir", type=Path, default=Path("results/reproduction"))
     args = parser.parse_args(argv)
 
     shipped = read_manifest()["policies"].get(args.name)
@@ -56,7 +58,8 @@ def main(argv: list[str] | None = None) -> int:
               "abs_diff_m": diffs, "max_weight_diff": weights, "planned_steps": planned,
               "steps": done, "shipped_steps": [s["steps"] for s in shipped["stages"]],
               "wall_time_s": entry["wall_time_s"], "reproduced": ok}
-    (out / "report.json").write_text(json.dumps(report, indent=2) + "\n")
+    args.report_dir.mkdir(parents=True, exist_ok=True)
+    (args.report_dir / f"{args.name}.json").write_text(json.dumps(report, indent=2) + "\n")
     print(json.dumps(report, indent=2))
     return 0 if ok else 1
 

@@ -1,7 +1,10 @@
 # TRPO (sb3-contrib) for timed tracking: ppo_track's task (cdpr_ros.tracking_task, 12-D
 # observation, random references) with TRPO's default 64x64 tanh policy.
 # Critic minibatches of 2048 instead of the paper's 128 (16 times fewer critic steps per
-# iteration: TRPO's time here went into its critic).
+# iteration: TRPO's time here went into its critic). The shipped run shared two cores with two
+# other trainings and its wall-time limit ended it at 4.34 M of the 10 M planned steps (25 min),
+# with the learning rate still at ~0.6 lr0: a rerun on an idle core gets further and is a
+# different policy. A first run with up to 30 ms command latency scored 9.2 / 9.0 / 8.2 mm.
 algo: trpo
 name: trpo_track
 seed: 1
