@@ -5,8 +5,8 @@ rosbag2_bagfile_information:
     controller: trpo
     graph: lockstep 0.1 s, sim time 0-14 s
     made_by: .venv/bin/python tools/record_bags.py
-    policy_sha256: 1edf9fdd16cb655e76ab41b6d3b391f9821b19c47adc16012ff93263011ece60
-    rms_m: '0.0687586'
+    policy_sha256: 29d4e017c0de0df8472dd0b99298ca5684da171faf84afe4f6c73225724c3b06
+    rms_m: '0.0614625'
     trajectory: circle
   duration:
     nanoseconds: 14000000000

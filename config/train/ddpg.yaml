@@ -1,5 +1,6 @@
 # Real DDPG (SB3): one critic, no target smoothing or delayed actor updates; otherwise the
 # TD3 run's task, networks, budget, action noise and reward scale, for an honest comparison.
+# The shipped run was ended by its wall-time limit at 1.97 M of 2 M steps.
 algo: ddpg
 name: ddpg
 seed: 1
