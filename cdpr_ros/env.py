@@ -165,7 +165,6 @@ class CDPRVecEnv(_InProcessVecEnv):
         return [None if seed is None else seed + i for i in range(self.num_envs)]
 
 
-
 class MultiRateVecEnv(_InProcessVecEnv):
     """One VecEnv over groups of robots run at different control periods (``dts``), the
     ``n_envs`` split evenly; the observation carries the period (``dt_obs``), so one policy
@@ -219,7 +218,6 @@ class MultiRateVecEnv(_InProcessVecEnv):
 
     def seed(self, seed: int | None = None) -> Sequence[None | int]:
         return [None] * self.num_envs
-
 
 
 def register() -> None:

@@ -198,11 +198,26 @@ class CDPRTask:
         return out[:k]
 
     def reset(self, mask: np.ndarray | None = None) -> np.ndarray:
-        """Start new episodes (all, or where ``mask``): random start and target."""
+        """Start new episodes (all, or where ``mask``) from :meth:`_draw_episodes`."""
         idx = np.arange(self.n) if mask is None else np.flatnonzero(mask)
-        k = len(idx)
-        if k == 0:
+        if len(idx) == 0:
             return self.observation()
+        start, velocity, target, target_velocity = self._draw_episodes(idx)
+        full_mask = np.zeros(self.n, dtype=bool)
+        full_mask[idx] = True
+        pos = np.zeros((self.n, 3))
+        vel = np.zeros((self.n, 3))
+        pos[idx], vel[idx] = start, velocity
+        self.plant.reset(pos, vel, full_mask)
+        self.target[idx] = target
+        self.target_velocity[idx] = target_velocity
+        self.steps[idx] = 0
+        return self.observation()
+
+    def _draw_episodes(self, idx: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Start position, start velocity, target and target velocity (k, 3) of new episodes
+        for robots ``idx``: random start and target, at rest unless ``initial_speed``."""
+        k = len(idx)
         cfg, ws = self.config, self.robot.workspace
         target = self._sample_points(k)
         if cfg.curriculum_radius is None:
@@ -213,16 +228,7 @@ class CDPRTask:
                        / np.linalg.norm(offset, axis=1, keepdims=True))
             start = np.clip(np.clip(target, ws.low, ws.high) + offset, ws.low, ws.high)
         velocity = self.rng.uniform(-cfg.initial_speed, cfg.initial_speed, (k, 3))
-        full_mask = np.zeros(self.n, dtype=bool)
-        full_mask[idx] = True
-        pos = np.zeros((self.n, 3))
-        vel = np.zeros((self.n, 3))
-        pos[idx], vel[idx] = start, velocity
-        self.plant.reset(pos, vel, full_mask)
-        self.target[idx] = target
-        self.target_velocity[idx] = 0.0
-        self.steps[idx] = 0
-        return self.observation()
+        return start, velocity, target, np.zeros((k, 3))
 
     def set_state(self, position: np.ndarray, velocity: np.ndarray | None = None,
                   target: np.ndarray | None = None, mask: np.ndarray | None = None) -> None:

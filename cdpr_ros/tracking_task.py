@@ -98,10 +98,8 @@ class TrackingTask(CDPRTask):
         self.references = RandomReferences(robot, n, self.config.track_max_speed)
         self.time = np.zeros(n)
 
-    def reset(self, mask: np.ndarray | None = None) -> np.ndarray:
-        idx = np.arange(self.n) if mask is None else np.flatnonzero(mask)
-        if len(idx) == 0:
-            return self.observation()
+    def _draw_episodes(self, idx: np.ndarray) -> tuple[np.ndarray, ...]:
+        """A new reference per robot ``idx``; the robot starts near it, moving with it."""
         self.references.draw(self.rng, idx)
         self.time[idx] = 0.0
         ref_p, ref_v = self.references.sample(self.time)
@@ -109,14 +107,7 @@ class TrackingTask(CDPRTask):
         k = len(idx)
         start = np.clip(ref_p[idx] + self.rng.normal(0.0, 0.02, (k, 3)), ws.low, ws.high)
         velocity = ref_v[idx] + self.rng.normal(0.0, 0.05, (k, 3))
-        full = np.zeros(self.n, dtype=bool)
-        full[idx] = True
-        pos, vel = np.zeros((self.n, 3)), np.zeros((self.n, 3))
-        pos[idx], vel[idx] = start, velocity
-        self.plant.reset(pos, vel, full)
-        self.target[idx], self.target_velocity[idx] = ref_p[idx], ref_v[idx]
-        self.steps[idx] = 0
-        return self.observation()
+        return start, velocity, ref_p[idx], ref_v[idx]
 
     def step_tensions(self, tensions: np.ndarray) -> tuple[np.ndarray, ...]:
         cfg = self.config
