@@ -44,6 +44,7 @@ def main(argv: list[str] | None = None) -> int:
     planned = [spec.total_timesteps] + ([spec.finetune["total_timesteps"]]
                                         if spec.finetune else [])
     done = [stage["steps"] for stage in entry["stages"]]
+    shipped_steps = [stage["steps"] for stage in shipped["stages"]]
     new = measure_metrics(str(out / "policies" / entry["file"]))
     old = shipped["metrics"]
     diffs = {k: abs(new[k] - old[k]) for k in old}
@@ -52,11 +53,10 @@ def main(argv: list[str] | None = None) -> int:
     weights = max(float(np.max(np.abs(a.detach().numpy() - b.detach().numpy())))
                   for a, b in zip(model_new.policy.state_dict().values(),
                                   model_old.policy.state_dict().values(), strict=True))
-    ok = all(d <= args.tolerance for d in diffs.values()) and done == [
-        s["steps"] for s in shipped["stages"]]
+    ok = all(d <= args.tolerance for d in diffs.values()) and done == shipped_steps
     report = {"name": args.name, "tolerance_m": args.tolerance, "shipped": old, "retrained": new,
               "abs_diff_m": diffs, "max_weight_diff": weights, "planned_steps": planned,
-              "steps": done, "shipped_steps": [s["steps"] for s in shipped["stages"]],
+              "steps": done, "shipped_steps": shipped_steps,
               "wall_time_s": entry["wall_time_s"], "reproduced": ok}
     args.report_dir.mkdir(parents=True, exist_ok=True)
     (args.report_dir / f"{args.name}.json").write_text(json.dumps(report, indent=2) + "\n")
