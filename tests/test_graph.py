@@ -128,6 +128,10 @@ def test_real_time_graph_matches_offline_evaluation(graph, client):
     diags = client.collect(DiagnosticArray, "/diagnostics", DEEP)
     pid_graph(graph)
     wait_until(lambda: len(commands) > 5, 30, "first commands", graph)
+    # gaps while the other processes still start up are not the run's: count from here on
+    wait_until(lambda: sim_counts(diags), 10, "the sim's diagnostics", graph)
+    time.sleep(1.1)  # one more diagnostics period (1 Hz; a gap is also reported at once)
+    gaps_before = sim_counts(diags)["gaps"]
     assert client.set_parameters("trajectory_publisher", {"running": True}) == [(True, "")]
     traj = make_timed("circle")
     duration = traj.duration + 2.0
@@ -137,7 +141,8 @@ def test_real_time_graph_matches_offline_evaluation(graph, client):
     offline = run_timed(PIDController(ROBOT, load_gains(None, 0.1)), ROBOT, traj, dt=0.1)
     live = timed_rms(states, commands, setpoints, traj, duration)
     # a starved sim (a heavily loaded machine) shows as gaps: say so rather than just fail
-    assert sim_counts(diags).get("gaps") == "0", f"the sim counted gaps: {sim_counts(diags)}"
+    assert sim_counts(diags).get("gaps") == gaps_before, (
+        f"the sim counted gaps during the run: {sim_counts(diags)}, {gaps_before} before it")
     assert abs(live - offline.rms) <= max(0.1 * offline.rms, 0.001), (live, offline.rms)
 
 
