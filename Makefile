@@ -56,7 +56,7 @@ demo: setup
 	export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST; \
 	export ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-$$(( $$$$ % 100 + 1 ))}; \
 	export ROS_LOG_DIR=$${ROS_LOG_DIR:-$$(mktemp -d -t cdpr-demo-log.XXXXXX)}; \
-	$(VPY) -m cdpr_ros.demo
+	$(VPY) -m cdpr_ros.orchestration.demo
 
 # Speed figures (medians and ratios measured in one run); not part of the tests.
 bench: setup

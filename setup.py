@@ -36,9 +36,9 @@ setup(
             'command_arbiter = cdpr_ros.nodes.command_arbiter:main',
             'bag_recorder = cdpr_ros.nodes.bag_recorder:main',
             'bag_player = cdpr_ros.nodes.bag_player:main',
-            'cdpr-eval = cdpr_ros.eval_cli:main',
-            'cdpr-train = cdpr_ros.train_cli:main',
-            'cdpr-bag = cdpr_ros.bag_cli:main',
+            'cdpr-eval = cdpr_ros.cli.eval:main',
+            'cdpr-train = cdpr_ros.cli.train:main',
+            'cdpr-bag = cdpr_ros.cli.bag:main',
         ],
     },
 )

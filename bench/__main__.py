@@ -26,9 +26,9 @@ def median_time(fn: Callable[[], object], number: int, repeat: int) -> float:
 
 
 def bench_policy(name: str, repeat: int) -> dict:
-    from cdpr_ros.controllers.policy import FastPolicy, config_from_entry, load_policy
-    from cdpr_ros.robot import load_robot
-    from cdpr_ros.tracking_task import make_task
+    from cdpr_ros.control.policy import FastPolicy, config_from_entry, load_policy
+    from cdpr_ros.model.robot import load_robot
+    from cdpr_ros.rl.tracking_task import make_task
 
     model, entry = load_policy(name)
     fast = FastPolicy(model)
@@ -40,7 +40,7 @@ def bench_policy(name: str, repeat: int) -> dict:
 
 
 def bench_env(repeat: int) -> dict:
-    from cdpr_ros.env import CDPREnv, CDPRVecEnv
+    from cdpr_ros.rl.env import CDPREnv, CDPRVecEnv
 
     env = CDPREnv()
     env.reset(seed=0)
@@ -79,7 +79,7 @@ def main() -> int:
     import torch
 
     torch.set_num_threads(1)
-    from cdpr_ros.manifest import read_manifest
+    from cdpr_ros.rl.manifest import read_manifest
 
     results = {"policies": [bench_policy(n, args.repeat)
                             for n in sorted(read_manifest()["policies"])],

@@ -55,4 +55,4 @@ gains:
     tuning_cost_m: 0.038178
 mode: fine
 note: Tuned by `cdpr-eval tune` (scipy Nelder-Mead over log gains) on the tuning set
-  of cdpr_ros/tuning.py, not on the evaluation trajectories.
+  of cdpr_ros/evaluation/tuning.py, not on the evaluation trajectories.

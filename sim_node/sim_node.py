@@ -27,26 +27,20 @@ from std_msgs.msg import ColorRGBA
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker, MarkerArray
 
-from cdpr_ros.dynamics import INTEGRATION_MODES, Plant, Realism
-from cdpr_ros.kinematics import cable_lengths
-from cdpr_ros.nodes.common import (
+from cdpr_ros.model.dynamics import INTEGRATION_MODES, Plant, Realism
+from cdpr_ros.model.kinematics import cable_lengths
+from cdpr_ros.model.robot import load_robot
+from cdpr_ros.ros.contract import (
     COMMAND_QOS,
     COMMAND_TOPIC,
     MARKER_QOS,
     MARKERS_TOPIC,
     STATE_QOS,
     STATE_TOPIC,
-    accepted,
-    describe,
-    finite_vector,
-    ns_to_stamp,
-    period_of,
-    rejected,
-    run_node,
-    set_xyz,
-    stamp_to_ns,
 )
-from cdpr_ros.robot import load_robot
+from cdpr_ros.ros.conversions import ns_to_stamp, set_xyz, stamp_to_ns
+from cdpr_ros.ros.params import accepted, describe, finite_vector, period_of, rejected
+from cdpr_ros.ros.runner import run_node
 
 
 class SimNode(Node):

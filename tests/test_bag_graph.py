@@ -24,7 +24,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from rosbags.rosbag2 import Reader
 
-from cdpr_ros.graph import Graph, GraphClient, NodeProcess, wait_until
+from cdpr_ros.orchestration.graph import Graph, GraphClient, NodeProcess, wait_until
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 

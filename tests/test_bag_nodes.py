@@ -33,8 +33,8 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Bool, String
 from std_srvs.srv import Trigger
 
-from cdpr_ros import bag_cli
 from cdpr_ros.bags import BagReader, BagWriter, MessageDefinitions, TopicSpec, import_message_class
+from cdpr_ros.cli import bag as bag_cli
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 

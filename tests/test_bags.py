@@ -20,7 +20,6 @@ from rosbags.interfaces import MessageDefinitionFormat
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-from cdpr_ros import bag_cli
 from cdpr_ros.bags import (
     BagError,
     BagReader,
@@ -30,6 +29,7 @@ from cdpr_ros.bags import (
     find_interface_file,
     summarize,
 )
+from cdpr_ros.cli import bag as bag_cli
 from cdpr_ros.nodes.bag_player import PlaybackClock
 
 REPO = Path(__file__).resolve().parents[1]

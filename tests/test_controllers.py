@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cdpr_ros.controllers import PIDController, PIDGains, Setpoint, State
-from cdpr_ros.dynamics import Plant
-from cdpr_ros.robot import load_robot
+from cdpr_ros.control import PIDController, PIDGains, Setpoint, State
+from cdpr_ros.model.dynamics import Plant
+from cdpr_ros.model.robot import load_robot
 
 ROBOT = load_robot()
 

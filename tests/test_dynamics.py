@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from cdpr_ros.dynamics import Plant, Realism, step_fine, step_paper
-from cdpr_ros.kinematics import static_tensions
-from cdpr_ros.robot import load_robot
+from cdpr_ros.model.dynamics import Plant, Realism, step_fine, step_paper
+from cdpr_ros.model.kinematics import static_tensions
+from cdpr_ros.model.robot import load_robot
 
 ROBOT = load_robot()
 A = ROBOT.anchors

@@ -8,10 +8,10 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
-from cdpr_ros.env import ENV_ID, CDPREnv, CDPRVecEnv
-from cdpr_ros.kinematics import static_tensions, statically_feasible
-from cdpr_ros.robot import load_robot
-from cdpr_ros.task import CDPRTask, TaskConfig
+from cdpr_ros.model.kinematics import static_tensions, statically_feasible
+from cdpr_ros.model.robot import load_robot
+from cdpr_ros.rl.env import ENV_ID, CDPREnv, CDPRVecEnv
+from cdpr_ros.rl.task import CDPRTask, TaskConfig
 
 ROBOT = load_robot()
 

@@ -7,13 +7,13 @@ import json
 import numpy as np
 import pytest
 
-from cdpr_ros.controllers import PIDController, PIDGains
-from cdpr_ros.eval_cli import main as eval_main
-from cdpr_ros.evaluation import run_timed, run_waypoints
-from cdpr_ros.kinematics import static_tensions
-from cdpr_ros.robot import load_robot
-from cdpr_ros.task import TaskConfig
-from cdpr_ros.trajectories import make_timed, waypoints
+from cdpr_ros.cli.eval import main as eval_main
+from cdpr_ros.control import PIDController, PIDGains
+from cdpr_ros.evaluation.protocols import run_timed, run_waypoints
+from cdpr_ros.model.kinematics import static_tensions
+from cdpr_ros.model.robot import load_robot
+from cdpr_ros.reference.trajectories import make_timed, waypoints
+from cdpr_ros.rl.task import TaskConfig
 
 ROBOT = load_robot()
 
@@ -95,7 +95,7 @@ def test_cdpr_eval_reports_missing_gains(tmp_path, capsys):
 
 
 def test_tuning_improves_on_its_start():
-    from cdpr_ros.tuning import tune_pid, tuning_cost
+    from cdpr_ros.evaluation.tuning import tune_pid, tuning_cost
 
     start = PIDGains(kp=10.0, ki=3.0, kd=4.0)
     gains, cost = tune_pid(ROBOT, 0.1, start=start, max_evals=12)

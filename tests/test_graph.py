@@ -13,13 +13,13 @@ from cdpr_msgs.msg import CableForces, EndEffectorState, TrajectorySetpoint
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-from cdpr_ros.controllers.pid import PIDController, load_gains
-from cdpr_ros.evaluation import run_timed
-from cdpr_ros.graph import Graph, GraphClient, NodeProcess, wait_until
-from cdpr_ros.nodes.common import stamp_to_ns, xyz
+from cdpr_ros.control.pid import PIDController, load_gains
+from cdpr_ros.evaluation.protocols import run_timed
+from cdpr_ros.model.robot import load_robot
+from cdpr_ros.orchestration.graph import Graph, GraphClient, NodeProcess, wait_until
 from cdpr_ros.paths import config_dir, policies_dir
-from cdpr_ros.robot import load_robot
-from cdpr_ros.trajectories import make_timed
+from cdpr_ros.reference.trajectories import make_timed
+from cdpr_ros.ros.conversions import stamp_to_ns, xyz
 
 pytestmark = pytest.mark.ros
 ROBOT = load_robot()
@@ -230,8 +230,8 @@ def test_runtime_controller_swap(graph, client):
 
 def test_lockstep_waypoint_mode_reproduces_the_paper_protocol(graph, client):
     """Waypoint mode in lockstep follows run_waypoints step for step (paper's protocol)."""
-    from cdpr_ros.evaluation import run_waypoints
-    from cdpr_ros.trajectories import waypoints
+    from cdpr_ros.evaluation.protocols import run_waypoints
+    from cdpr_ros.reference.trajectories import waypoints
 
     states = client.collect(EndEffectorState, "cdpr/state", DEEP)
     setpoints = client.collect(TrajectorySetpoint, "cdpr/setpoint", DEEP)

@@ -8,11 +8,11 @@ import shutil
 import numpy as np
 import pytest
 
-from cdpr_ros.controllers.policy import FastPolicy, PolicyController, config_from_entry, load_policy
-from cdpr_ros.manifest import PolicyError, read_manifest
+from cdpr_ros.control.policy import FastPolicy, PolicyController, config_from_entry, load_policy
+from cdpr_ros.model.robot import load_robot
 from cdpr_ros.paths import policies_dir
-from cdpr_ros.robot import load_robot
-from cdpr_ros.tracking_task import make_task
+from cdpr_ros.rl.manifest import PolicyError, read_manifest
+from cdpr_ros.rl.tracking_task import make_task
 
 ROBOT = load_robot()
 SHIPPED = sorted(read_manifest()["policies"])
@@ -52,7 +52,7 @@ def test_manifest_entry_describes_the_zip(name):
 
 
 def _state_and_setpoint():
-    from cdpr_ros.controllers.base import Setpoint, State
+    from cdpr_ros.control.base import Setpoint, State
 
     return State(np.array([0.0, 0.0, 1.0]), np.zeros(3)), Setpoint(np.array([0.2, 0.1, 1.1]))
 
@@ -103,8 +103,8 @@ def test_broken_manifest_is_refused(policy_copy):
 @pytest.mark.parametrize("name", SHIPPED)
 def test_shipped_policy_meets_its_manifest_thresholds(name):
     """The circle in both protocols (the spirals' figures are in the manifest too)."""
-    from cdpr_ros.evaluation import run_timed, run_waypoints
-    from cdpr_ros.trajectories import make_timed, waypoints
+    from cdpr_ros.evaluation.protocols import run_timed, run_waypoints
+    from cdpr_ros.reference.trajectories import make_timed, waypoints
 
     entry = read_manifest()["policies"][name]
     thresholds = entry["thresholds"]

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cdpr_ros.kinematics import (
+from cdpr_ros.model.kinematics import (
     cable_force,
     cable_lengths,
     distribute_tensions,
@@ -15,7 +15,7 @@ from cdpr_ros.kinematics import (
     statically_feasible,
     wrench_feasible,
 )
-from cdpr_ros.robot import RobotDescription, load_robot
+from cdpr_ros.model.robot import RobotDescription, load_robot
 
 A = np.array([[-1.154, -1.404, 3.22], [1.154, -1.404, 3.22], [1.154, 1.404, 3.22],
               [-1.154, 1.404, 3.22]])

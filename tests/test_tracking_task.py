@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from cdpr_ros.controllers.base import Setpoint, State
-from cdpr_ros.controllers.pid import PIDController, load_gains
-from cdpr_ros.env import CDPREnv, CDPRVecEnv, MultiRateVecEnv
-from cdpr_ros.robot import load_robot
-from cdpr_ros.task import TaskConfig
-from cdpr_ros.tracking_task import RandomReferences, TrackingTask
+from cdpr_ros.control.base import Setpoint, State
+from cdpr_ros.control.pid import PIDController, load_gains
+from cdpr_ros.model.robot import load_robot
+from cdpr_ros.rl.env import CDPREnv, CDPRVecEnv, MultiRateVecEnv
+from cdpr_ros.rl.task import TaskConfig
+from cdpr_ros.rl.tracking_task import RandomReferences, TrackingTask
 
 ROBOT = load_robot()
 TRACK = TaskConfig(task="track", target_velocity_obs=True, target_error_gain=10.0,

@@ -7,11 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from cdpr_ros.controllers.policy import PolicyController, load_policy
+from cdpr_ros.control.policy import PolicyController, load_policy
+from cdpr_ros.model.robot import load_robot
 from cdpr_ros.paths import config_dir
-from cdpr_ros.robot import load_robot
-from cdpr_ros.schedules import cosine_warmup
-from cdpr_ros.training import TrainSpec, train
+from cdpr_ros.rl.schedules import cosine_warmup
+from cdpr_ros.rl.training import TrainSpec, train
 
 
 def test_cosine_warmup_matches_reference_formula():
@@ -43,7 +43,7 @@ def test_tiny_training_saves_registers_and_loads(tmp_path, algo):
     model, loaded = load_policy(f"tiny_{algo}", tmp_path / "policies")
     assert loaded["sha256"] == entry["sha256"]
     controller = PolicyController.from_name(load_robot(), f"tiny_{algo}", tmp_path / "policies")
-    from cdpr_ros.controllers.base import Setpoint, State
+    from cdpr_ros.control.base import Setpoint, State
 
     t = controller.compute(State(np.zeros(3) + [0, 0, 1.0], np.zeros(3)),
                            Setpoint(np.array([0.1, 0.0, 1.0])), 0.1)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cdpr_ros.trajectories import make_timed, waypoints
+from cdpr_ros.reference.trajectories import make_timed, waypoints
 
 
 def test_circle_has_paper_points_and_radius():

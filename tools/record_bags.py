@@ -45,8 +45,8 @@ def isolate_dds() -> None:
 
 def shipped_policies() -> dict[str, str]:
     """Manifest name -> sha256 of every policy whose zip is here and matches the manifest."""
-    from cdpr_ros.manifest import read_manifest, sha256
     from cdpr_ros.paths import policies_dir
+    from cdpr_ros.rl.manifest import read_manifest, sha256
 
     found = {}
     for name, entry in sorted(read_manifest()["policies"].items()):
@@ -63,8 +63,8 @@ def record(controller: str, raw: Path, logs: Path) -> None:
     from cdpr_msgs.msg import EndEffectorState
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-    from cdpr_ros.graph import Graph, GraphClient, NodeProcess, wait_until
-    from cdpr_ros.nodes.common import stamp_to_ns
+    from cdpr_ros.orchestration.graph import Graph, GraphClient, NodeProcess, wait_until
+    from cdpr_ros.ros.conversions import stamp_to_ns
 
     deep = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE)
     loop = {"control_rate": 1e9 / STEP, "trigger": "state", "use_sim_time": True}
@@ -121,7 +121,7 @@ def curate(raw: Path, dest: Path, custom: dict[str, str]) -> dict[str, Any]:
     from rclpy.serialization import deserialize_message
 
     from cdpr_ros.bags import BagReader, BagWriter, TopicSpec, import_message_class
-    from cdpr_ros.nodes.common import stamp_to_ns, xyz
+    from cdpr_ros.ros.conversions import stamp_to_ns, xyz
 
     picked: dict[tuple[int, int], bytes] = {}  # (stamp, topic rank) -> bytes
     decoded: dict[tuple[int, int], Any] = {}

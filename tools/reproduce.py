@@ -18,11 +18,11 @@ from pathlib import Path
 
 import numpy as np
 
-from cdpr_ros.controllers.policy import load_policy
-from cdpr_ros.manifest import read_manifest
+from cdpr_ros.control.policy import load_policy
+from cdpr_ros.evaluation.experiments import measure_metrics
 from cdpr_ros.paths import config_dir
-from cdpr_ros.results import measure_metrics
-from cdpr_ros.training import TrainSpec, train
+from cdpr_ros.rl.manifest import read_manifest
+from cdpr_ros.rl.training import TrainSpec, train
 
 
 def main(argv: list[str] | None = None) -> int:

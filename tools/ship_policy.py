@@ -9,8 +9,8 @@ import shutil
 import sys
 from pathlib import Path
 
-from cdpr_ros.manifest import read_manifest, sha256, write_manifest
 from cdpr_ros.paths import policies_dir
+from cdpr_ros.rl.manifest import read_manifest, sha256, write_manifest
 
 
 def main(argv: list[str]) -> int:

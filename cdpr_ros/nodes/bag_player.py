@@ -30,7 +30,8 @@ from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
 from cdpr_ros.bags import BagError, BagReader, absolute_topic, import_message_class
-from cdpr_ros.nodes.common import accepted, describe, rejected, run_node, topic_names_error
+from cdpr_ros.ros.params import accepted, describe, rejected, topic_names_error
+from cdpr_ros.ros.runner import run_node
 
 VOLATILE_DEPTH = 1000  # publisher history for volatile topics: bursts aren't dropped locally
 PAUSED_POLL = 0.1  # s

@@ -36,7 +36,8 @@ from cdpr_ros.bags import (
     is_hidden_topic,
     qos_from_profile,
 )
-from cdpr_ros.nodes.common import accepted, describe, rejected, run_node, topic_names_error
+from cdpr_ros.ros.params import accepted, describe, rejected, topic_names_error
+from cdpr_ros.ros.runner import run_node
 
 SUBSCRIPTION_DEPTH = 1000  # keep-last depth of the recording subscriptions
 SPLIT_CHECK_PERIOD = 0.1  # s: how often an idle split is checked against max_bag_duration

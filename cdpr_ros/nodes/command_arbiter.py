@@ -24,16 +24,10 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_msgs.msg import String
 
-from cdpr_ros.nodes.common import (
-    COMMAND_QOS,
-    COMMAND_TOPIC,
-    SETPOINT_QOS,
-    accepted,
-    describe,
-    rejected,
-    run_node,
-    stamp_to_ns,
-)
+from cdpr_ros.ros.contract import COMMAND_QOS, COMMAND_TOPIC, SETPOINT_QOS
+from cdpr_ros.ros.conversions import stamp_to_ns
+from cdpr_ros.ros.params import accepted, describe, rejected
+from cdpr_ros.ros.runner import run_node
 
 
 class CommandArbiter(Node):

@@ -20,21 +20,18 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
 
-from cdpr_ros.controllers.base import Controller, Setpoint, State
-from cdpr_ros.nodes.common import (
+from cdpr_ros.control.base import Controller, Setpoint, State
+from cdpr_ros.model.robot import RobotDescription, load_robot
+from cdpr_ros.ros.contract import (
     COMMAND_QOS,
     COMMAND_TOPIC,
     SETPOINT_QOS,
     SETPOINT_TOPIC,
     STATE_QOS,
     STATE_TOPIC,
-    accepted,
-    describe,
-    rejected,
-    stamp_to_ns,
-    xyz,
 )
-from cdpr_ros.robot import RobotDescription, load_robot
+from cdpr_ros.ros.conversions import stamp_to_ns, xyz
+from cdpr_ros.ros.params import accepted, describe, rejected
 
 LOCKSTEP_SETPOINTS = 1000  # trigger: state keeps this many setpoints, by stamp
 

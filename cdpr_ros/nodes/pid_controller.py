@@ -10,9 +10,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from cdpr_ros.controllers.pid import PIDController, PIDGains, load_gains
-from cdpr_ros.nodes.common import describe, run_node
+from cdpr_ros.control.pid import PIDController, PIDGains, load_gains
 from cdpr_ros.nodes.controller_node import ControllerNode
+from cdpr_ros.ros.params import describe
+from cdpr_ros.ros.runner import run_node
 
 GAIN_PARAMS = ("kp", "ki", "kd", "i_limit", "gravity_ff", "mapping")
 

@@ -4,7 +4,7 @@
 zip path. Changing it at runtime is checked at once (known name, file present, sha256) and
 rejected with the reason if that fails; the model is then loaded in a background thread and
 swapped in atomically, so the control loop never waits for a load and never runs a half-built
-policy. Inference uses :class:`~cdpr_ros.controllers.policy.FastPolicy`, not ``predict()``.
+policy. Inference uses :class:`~cdpr_ros.control.policy.FastPolicy`, not ``predict()``.
 """
 
 from __future__ import annotations
@@ -12,10 +12,11 @@ from __future__ import annotations
 import threading
 from pathlib import Path
 
-from cdpr_ros.controllers.policy import PolicyController, resolve_policy
-from cdpr_ros.manifest import PolicyError, sha256
-from cdpr_ros.nodes.common import describe, run_node
+from cdpr_ros.control.policy import PolicyController, resolve_policy
 from cdpr_ros.nodes.controller_node import ControllerNode
+from cdpr_ros.rl.manifest import PolicyError, sha256
+from cdpr_ros.ros.params import describe
+from cdpr_ros.ros.runner import run_node
 
 
 class PolicyControllerNode(ControllerNode):

@@ -18,28 +18,17 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
 
-from cdpr_ros.nodes.common import (
-    SETPOINT_QOS,
-    SETPOINT_TOPIC,
-    STATE_QOS,
-    STATE_TOPIC,
-    accepted,
-    describe,
-    finite_vector,
-    ns_to_stamp,
-    rejected,
-    run_node,
-    set_xyz,
-    stamp_to_ns,
-    xyz,
-)
-from cdpr_ros.trajectories import (
+from cdpr_ros.reference.trajectories import (
     DEFAULT_CENTRE,
     TRAJECTORIES,
     TimedTrajectory,
     make_timed,
     waypoints,
 )
+from cdpr_ros.ros.contract import SETPOINT_QOS, SETPOINT_TOPIC, STATE_QOS, STATE_TOPIC
+from cdpr_ros.ros.conversions import ns_to_stamp, set_xyz, stamp_to_ns, xyz
+from cdpr_ros.ros.params import accepted, describe, finite_vector, rejected
+from cdpr_ros.ros.runner import run_node
 
 RESTART_ON = {"trajectory", "mode", "period", "ramp", "centre", "radius", "points", "goal",
               "duration"}

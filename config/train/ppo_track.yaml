@@ -1,4 +1,4 @@
-# PPO (continuous) for timed tracking (cdpr_ros.tracking_task) at dt = 0.1 s, fine physics.
+# PPO (continuous) for timed tracking (cdpr_ros.rl.tracking_task) at dt = 0.1 s, fine physics.
 # Not in the paper: its policies reach fixed targets and lag a moving reference by ~6 cm.
 # Random smooth references up to 0.6 m/s, 12-D observation (reference velocity included, the
 # target slot holding 10 x the position error), reward -ln(1 + e / 2 mm) on the distance e

@@ -1,4 +1,4 @@
-# TRPO (sb3-contrib) for timed tracking: ppo_track's task (cdpr_ros.tracking_task, 12-D
+# TRPO (sb3-contrib) for timed tracking: ppo_track's task (cdpr_ros.rl.tracking_task, 12-D
 # observation, random references) with TRPO's default 64x64 tanh policy.
 # Critic minibatches of 2048 instead of the paper's 128 (16 times fewer critic steps per
 # iteration: TRPO's time here went into its critic). The shipped run shared two cores with two

@@ -29,7 +29,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--threads", type=int, default=1, help="torch threads")
     args = parser.parse_args(argv)
 
-    from cdpr_ros.training import TrainSpec, train
+    from cdpr_ros.rl.training import TrainSpec, train
 
     path = args.config or config_dir() / "train" / f"{args.algo}.yaml"
     if not path.is_file():

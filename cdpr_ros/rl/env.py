@@ -1,6 +1,6 @@
 """Gymnasium environment ``CDPR4-v0`` and a native batched SB3 ``VecEnv``.
 
-Both are views of one :class:`~cdpr_ros.task.CDPRTask` (or its tracking variant): the env is
+Both are views of one :class:`~cdpr_ros.rl.task.CDPRTask` (or its tracking variant): the env is
 the N = 1 case, the VecEnv steps all N robots in one numpy call (no loop over sub-envs).
 """
 
@@ -13,9 +13,9 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvObs, VecEnvStepReturn
 
-from cdpr_ros.robot import RobotDescription, load_robot
-from cdpr_ros.task import CDPRTask, TaskConfig
-from cdpr_ros.tracking_task import make_task
+from cdpr_ros.model.robot import RobotDescription, load_robot
+from cdpr_ros.rl.task import CDPRTask, TaskConfig
+from cdpr_ros.rl.tracking_task import make_task
 
 ENV_ID = "CDPR4-v0"
 
@@ -222,7 +222,7 @@ class MultiRateVecEnv(_InProcessVecEnv):
 
 def register() -> None:
     if ENV_ID not in gym.registry:
-        gym.register(id=ENV_ID, entry_point="cdpr_ros.env:CDPREnv")
+        gym.register(id=ENV_ID, entry_point="cdpr_ros.rl.env:CDPREnv")
 
 
 register()

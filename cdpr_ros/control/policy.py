@@ -15,11 +15,11 @@ from typing import Any
 
 import numpy as np
 
-from cdpr_ros.controllers.base import Setpoint, State
-from cdpr_ros.manifest import PolicyError, read_manifest, sha256, space_to_dict
+from cdpr_ros.control.base import Setpoint, State
+from cdpr_ros.model.robot import RobotDescription
 from cdpr_ros.paths import policies_dir
-from cdpr_ros.robot import RobotDescription
-from cdpr_ros.task import TaskConfig, actions_to_tensions, build_observation
+from cdpr_ros.rl.manifest import PolicyError, read_manifest, sha256, space_to_dict
+from cdpr_ros.rl.task import TaskConfig, actions_to_tensions, build_observation
 
 
 def _algo_class(algo: str):

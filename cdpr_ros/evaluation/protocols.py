@@ -1,6 +1,6 @@
 """Evaluation protocols: the paper's waypoint protocol and time-synchronous tracking.
 
-Both run any :class:`~cdpr_ros.controllers.base.Controller` on the same plant, limits and
+Both run any :class:`~cdpr_ros.control.base.Controller` on the same plant, limits and
 budget. The waypoint protocol is the paper's (REFERENCE.md): start at waypoint 0 at rest; for
 each next waypoint run until the task terminates (within tolerance on every axis, or out of
 bounds) or ``max_steps`` pass; record ``|p - w_k|``; RMS over the errors with a leading 0.
@@ -14,11 +14,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from cdpr_ros.controllers.base import Controller, Setpoint, State
-from cdpr_ros.dynamics import Plant, Realism
-from cdpr_ros.robot import RobotDescription
-from cdpr_ros.task import CDPRTask, TaskConfig
-from cdpr_ros.trajectories import TimedTrajectory
+from cdpr_ros.control.base import Controller, Setpoint, State
+from cdpr_ros.model.dynamics import Plant, Realism
+from cdpr_ros.model.robot import RobotDescription
+from cdpr_ros.reference.trajectories import TimedTrajectory
+from cdpr_ros.rl.task import CDPRTask, TaskConfig
 
 
 class _ErrorStats:

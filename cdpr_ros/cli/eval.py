@@ -11,16 +11,16 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from cdpr_ros.controllers.base import Controller
-from cdpr_ros.controllers.pid import PIDController, load_gains
-from cdpr_ros.dynamics import Realism
-from cdpr_ros.evaluation import run_timed, run_waypoints
-from cdpr_ros.manifest import PolicyError
+from cdpr_ros.control.base import Controller
+from cdpr_ros.control.pid import PIDController, load_gains
+from cdpr_ros.evaluation.protocols import run_timed, run_waypoints
+from cdpr_ros.evaluation.reporting import plot_runs, write_table
+from cdpr_ros.model.dynamics import Realism
+from cdpr_ros.model.robot import RobotDescription, load_robot
 from cdpr_ros.paths import config_dir
-from cdpr_ros.reporting import plot_runs, write_table
-from cdpr_ros.robot import RobotDescription, load_robot
-from cdpr_ros.task import TaskConfig
-from cdpr_ros.trajectories import DEFAULT_PERIODS, make_timed, waypoints
+from cdpr_ros.reference.trajectories import DEFAULT_PERIODS, make_timed, waypoints
+from cdpr_ros.rl.manifest import PolicyError
+from cdpr_ros.rl.task import TaskConfig
 
 PAPER_TRAJECTORIES = ("circle", "spiral1", "spiral2")
 
@@ -30,7 +30,7 @@ def make_controller(name: str, robot: RobotDescription, dt: float,
     """``pid`` (tuned gains for ``dt``) or a policy name / zip path from the manifest."""
     if name == "pid":
         return PIDController(robot, load_gains(gains, dt))
-    from cdpr_ros.controllers.policy import PolicyController
+    from cdpr_ros.control.policy import PolicyController
 
     return PolicyController.from_name(robot, name)
 
@@ -75,7 +75,7 @@ def evaluate(controllers: list[str], trajectories: list[str], protocol: str, dt:
 
 
 def _cmd_tune(args: argparse.Namespace) -> int:
-    from cdpr_ros.tuning import save_gains, tune_pid
+    from cdpr_ros.evaluation.tuning import save_gains, tune_pid
 
     robot = load_robot(args.robot)
     out = args.out or config_dir() / "pid_gains.yaml"
@@ -140,7 +140,7 @@ def build_parser() -> argparse.ArgumentParser:
     table.add_argument("--no-plots", action="store_true")
     table.set_defaults(func=_cmd_table)
 
-    from cdpr_ros.results import add_results_commands
+    from cdpr_ros.evaluation.experiments import add_results_commands
 
     add_results_commands(sub)
     return parser

@@ -15,9 +15,9 @@ from typing import Literal
 
 import numpy as np
 
-from cdpr_ros.dynamics import INTEGRATION_MODES, Plant, Realism
-from cdpr_ros.kinematics import statically_feasible
-from cdpr_ros.robot import RobotDescription
+from cdpr_ros.model.dynamics import INTEGRATION_MODES, Plant, Realism
+from cdpr_ros.model.kinematics import statically_feasible
+from cdpr_ros.model.robot import RobotDescription
 
 ActionType = Literal["continuous", "discrete"]
 TargetSampling = Literal["reachable", "paper"]
@@ -33,7 +33,7 @@ class TaskConfig:
     policy that has not yet found the target can do; a penalty above the worst episode's
     accumulated cost removes that incentive (used for training, not for scoring).
 
-    ``task: track`` (:mod:`cdpr_ros.tracking_task`) replaces the paper's fixed targets with a
+    ``task: track`` (:mod:`cdpr_ros.rl.tracking_task`) replaces the paper's fixed targets with a
     reference moving in time. ``target_error_gain`` ``k`` puts ``k (target - position)`` in the
     observation's target slot instead of the target itself (a tracking policy needs millimetre
     resolution of the error). ``dt_obs`` appends the control period (s) to the observation, for

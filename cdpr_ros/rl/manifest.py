@@ -9,9 +9,9 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
+from cdpr_ros.model.robot import RobotDescription
 from cdpr_ros.paths import policies_dir
-from cdpr_ros.robot import RobotDescription
-from cdpr_ros.task import TaskConfig
+from cdpr_ros.rl.task import TaskConfig
 
 MANIFEST = "manifest.json"
 

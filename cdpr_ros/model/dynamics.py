@@ -20,8 +20,8 @@ from typing import Literal
 
 import numpy as np
 
-from cdpr_ros.kinematics import cable_force, jacobian
-from cdpr_ros.robot import RobotDescription
+from cdpr_ros.model.kinematics import cable_force, jacobian
+from cdpr_ros.model.robot import RobotDescription
 
 IntegrationMode = Literal["paper", "fine"]
 INTEGRATION_MODES: tuple[str, ...] = ("paper", "fine")

@@ -12,11 +12,11 @@ from typing import Any
 import numpy as np
 import yaml
 
-from cdpr_ros.env import CDPRVecEnv, MultiRateVecEnv
-from cdpr_ros.manifest import register_policy
-from cdpr_ros.robot import load_robot
-from cdpr_ros.schedules import cosine_warmup
-from cdpr_ros.task import TaskConfig
+from cdpr_ros.model.robot import load_robot
+from cdpr_ros.rl.env import CDPRVecEnv, MultiRateVecEnv
+from cdpr_ros.rl.manifest import register_policy
+from cdpr_ros.rl.schedules import cosine_warmup
+from cdpr_ros.rl.task import TaskConfig
 
 ALGOS = ("trpo", "ppo", "ppo_discrete", "td3", "ddpg")
 

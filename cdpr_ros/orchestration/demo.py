@@ -22,9 +22,9 @@ from typing import Any
 
 import numpy as np
 
-from cdpr_ros.graph import Graph, GraphClient, NodeProcess, wait_until
+from cdpr_ros.orchestration.graph import Graph, GraphClient, NodeProcess, wait_until
 from cdpr_ros.paths import config_dir
-from cdpr_ros.trajectories import DEFAULT_PERIODS, make_timed
+from cdpr_ros.reference.trajectories import DEFAULT_PERIODS, make_timed
 
 
 @dataclass
@@ -64,7 +64,7 @@ def segment_metrics(seg: Segment, t0: int, end: float, states: dict[int, np.ndar
     received before ``end`` (monotonic s, the next request): timed RMS / max at those control
     instants, their count, and the gaps the sim counted meanwhile (control periods the robot
     went without a fresh command: commands more than 1.5 periods apart at the robot)."""
-    from cdpr_ros.nodes.common import stamp_to_ns
+    from cdpr_ros.ros.conversions import stamp_to_ns
 
     traj = make_timed(seg.trajectory, period=seg.period)
     inside = [(t, m) for t, m in commands if stamp_to_ns(m.header.stamp) >= t0 and t < end]
@@ -152,7 +152,7 @@ def run(args: argparse.Namespace) -> int:
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-    from cdpr_ros.nodes.common import stamp_to_ns, xyz
+    from cdpr_ros.ros.conversions import stamp_to_ns, xyz
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -7,7 +7,7 @@ so a setpoint jump gives no derivative kick. Two mappings to tensions:
 * ``transpose`` (the paper): ``t = -J f`` (+ the static gravity tensions when
   ``gravity_ff``);
 * ``distribution``: the tensions nearest mid-range that produce ``f - m g`` exactly
-  (gravity always compensated), see :func:`~cdpr_ros.kinematics.distribute_tensions`.
+  (gravity always compensated), see :func:`~cdpr_ros.model.kinematics.distribute_tensions`.
 
 Output is clipped to the tension limits. Anti-windup: the integral only grows while no cable
 is saturated, and each axis of it is bounded by ``i_limit`` (N / Ki).
@@ -21,10 +21,10 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from cdpr_ros.controllers.base import Setpoint, State
-from cdpr_ros.kinematics import distribute_tensions, jacobian, static_tensions
+from cdpr_ros.control.base import Setpoint, State
+from cdpr_ros.model.kinematics import distribute_tensions, jacobian, static_tensions
+from cdpr_ros.model.robot import RobotDescription
 from cdpr_ros.paths import config_dir
-from cdpr_ros.robot import RobotDescription
 
 
 @dataclass

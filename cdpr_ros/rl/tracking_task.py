@@ -10,18 +10,19 @@ near the reference, moving with it. The observation carries the reference positi
 velocity at the current control instant (12-D); the reward is
 ``-ln(1 + e / track_error_scale)`` with ``e`` the distance to the reference at the next
 instant, which is what timed tracking scores
-(:func:`cdpr_ros.evaluation.run_timed`). With ``max_latency`` each new command starts a random
-fraction of the period late (the previous one holds until then). Leaving the bounds terminates
-the episode with ``out_of_bounds_penalty``; episodes are truncated after ``max_steps`` steps.
+(:func:`cdpr_ros.evaluation.protocols.run_timed`). With ``max_latency`` each new command
+starts a random fraction of the period late (the previous one holds until then). Leaving the
+bounds terminates the episode with ``out_of_bounds_penalty``; episodes are truncated after
+``max_steps`` steps.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from cdpr_ros.kinematics import statically_feasible
-from cdpr_ros.robot import RobotDescription
-from cdpr_ros.task import CDPRTask, TaskConfig
+from cdpr_ros.model.kinematics import statically_feasible
+from cdpr_ros.model.robot import RobotDescription
+from cdpr_ros.rl.task import CDPRTask, TaskConfig
 
 N_TERMS = 3
 HOLD_SHARE = 0.1

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import least_squares, linprog
 
-from cdpr_ros.robot import RobotDescription
+from cdpr_ros.model.robot import RobotDescription
 
 
 def cable_vectors(anchors: np.ndarray, position: np.ndarray) -> np.ndarray:

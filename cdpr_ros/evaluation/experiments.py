@@ -12,10 +12,10 @@ import json
 from pathlib import Path
 from typing import Any
 
-from cdpr_ros.dynamics import Realism
-from cdpr_ros.manifest import read_manifest
-from cdpr_ros.reporting import write_table
-from cdpr_ros.robot import load_robot
+from cdpr_ros.evaluation.reporting import write_table
+from cdpr_ros.model.dynamics import Realism
+from cdpr_ros.model.robot import load_robot
+from cdpr_ros.rl.manifest import read_manifest
 
 CONTROLLER_ORDER = ("ddpg", "td3", "ppo", "ppo_discrete", "trpo", "trpo_track", "ppo_track",
                     "ppo_track_slow", "pid")
@@ -49,7 +49,7 @@ def available_controllers(requested: list[str] | None = None) -> list[str]:
 
 
 def _evaluate(*args: Any, **kwargs: Any):
-    from cdpr_ros.eval_cli import evaluate
+    from cdpr_ros.cli.eval import evaluate
 
     return evaluate(*args, **kwargs)
 
@@ -87,7 +87,7 @@ def tracking_table(out: Path, controllers: list[str], mode: str) -> dict:
         "ppo, ppo_discrete and trpo were trained to reach fixed targets (the paper's task) and "
         "see the moving reference only as a target: they lag it. td3, ddpg, trpo_track, "
         "ppo_track and ppo_track_slow (at dt = 0.3 s) were trained to track moving references "
-        "(cdpr_ros.tracking_task) and see the reference velocity.",
+        "(cdpr_ros.rl.tracking_task) and see the reference velocity.",
     ]
     write_table(out / "tracking_table", table,
                 [("controller", "controller"), ("trajectory", "trajectory"),
@@ -171,8 +171,8 @@ def measure_metrics(policy: str, mode: str = "fine") -> dict[str, float]:
 def policy_metrics(out: Path, controllers: list[str], mode: str) -> dict:
     """Write each shipped policy's metrics into the manifest, with test thresholds (5 % and
     0.5 mm over what was measured) that ``tests/test_policies.py`` holds the zips to."""
-    from cdpr_ros.manifest import write_manifest
     from cdpr_ros.paths import policies_dir
+    from cdpr_ros.rl.manifest import write_manifest
 
     data = read_manifest()
     names = [c for c in controllers if c in data["policies"]]

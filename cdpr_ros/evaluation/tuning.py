@@ -8,11 +8,11 @@ import numpy as np
 import yaml
 from scipy.optimize import minimize
 
-from cdpr_ros.controllers.pid import PIDController, PIDGains
-from cdpr_ros.evaluation import run_timed, run_waypoints
-from cdpr_ros.robot import RobotDescription
-from cdpr_ros.task import TaskConfig
-from cdpr_ros.trajectories import make_timed, waypoints
+from cdpr_ros.control.pid import PIDController, PIDGains
+from cdpr_ros.evaluation.protocols import run_timed, run_waypoints
+from cdpr_ros.model.robot import RobotDescription
+from cdpr_ros.reference.trajectories import make_timed, waypoints
+from cdpr_ros.rl.task import TaskConfig
 
 # Tuning set: an off-centre, smaller, higher circle (waypoints and timed) and a few long
 # point-to-point hops. None of these is the circle, spiral 1 or spiral 2 of the evaluation.
@@ -78,5 +78,5 @@ def save_gains(path: Path, table: dict[float, tuple[PIDGains, float]], mode: str
     data["gains"] = dict(sorted(gains.items()))
     data["mode"] = mode
     data["note"] = ("Tuned by `cdpr-eval tune` (scipy Nelder-Mead over log gains) on the tuning "
-                    "set of cdpr_ros/tuning.py, not on the evaluation trajectories.")
+                    "set of cdpr_ros/evaluation/tuning.py, not on the evaluation trajectories.")
     path.write_text(yaml.safe_dump(data, sort_keys=False))

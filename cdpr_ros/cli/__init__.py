@@ -1,0 +1,1 @@
+"""Command-line entry points (argparse only): cdpr-eval, cdpr-train, cdpr-bag."""

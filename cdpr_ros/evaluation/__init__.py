@@ -1,0 +1,1 @@
+"""Evaluation: the paper's protocols, experiments behind results/, PID tuning, reporting."""

@@ -1,0 +1,1 @@
+"""The robot: its description, cable kinematics, tension distribution and the plant dynamics."""

@@ -1,0 +1,1 @@
+"""Process orchestration: the node graph as processes (tests, demo, bag recording)."""

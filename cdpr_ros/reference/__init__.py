@@ -1,0 +1,1 @@
+"""References: the paper's trajectories, timed trajectories and their waypoint lists."""

@@ -1,0 +1,1 @@
+"""Reinforcement learning: tasks, Gymnasium env and batched VecEnvs, training, manifest."""
