@@ -13,7 +13,7 @@ VPY := $(VENV)/bin/python
 REQS := requirements/base.txt requirements/build.txt requirements/test.txt
 MSG_SRCS := $(wildcard msg_defs/msg/*.msg) msg_defs/CMakeLists.txt msg_defs/package.xml \
             tools/build_msgs.sh tools/fix_wheel_cmake.py
-LINT_PATHS := $(wildcard cdpr_ros sim_node tests tools bench) setup.py
+LINT_PATHS := $(wildcard cdpr_ros sim_node tests tools bench launch) setup.py
 
 STAMP_DEPS := $(VENV)/.stamp-deps
 STAMP_DEV := $(VENV)/.stamp-develop
@@ -25,7 +25,7 @@ help:
 	@echo "make demo   - run the simulated robot graph"
 	@echo "make test   - lint + tests"
 	@echo "make setup  - only create/update $(VENV) and build cdpr_msgs"
-	@echo "make lint   - ruff check"
+	@echo "make lint   - ruff check, mypy on the core (pyproject.toml [tool.mypy])"
 	@echo "make bench  - speed benchmarks (policy inference, env throughput)"
 	@echo "make clean  - remove build outputs (keeps $(VENV)); distclean also removes $(VENV)"
 
@@ -56,7 +56,7 @@ demo: setup
 	export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST; \
 	export ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-$$(( $$$$ % 100 + 1 ))}; \
 	export ROS_LOG_DIR=$${ROS_LOG_DIR:-$$(mktemp -d -t cdpr-demo-log.XXXXXX)}; \
-	$(VPY) -m cdpr_ros.orchestration.demo
+	$(VPY) -m cdpr_ros.cli.demo
 
 # Speed figures (medians and ratios measured in one run); not part of the tests.
 bench: setup
@@ -64,6 +64,7 @@ bench: setup
 
 lint: $(STAMP_DEPS)
 	$(VENV)/bin/ruff check $(LINT_PATHS)
+	$(VENV)/bin/mypy
 
 pytest: setup
 	$(VPY) -m pytest tests -q
@@ -73,7 +74,7 @@ test: setup
 	$(MAKE) --no-print-directory pytest
 
 clean:
-	rm -rf build install log .pytest_cache .ruff_cache *.egg-info
+	rm -rf build install log .pytest_cache .ruff_cache .mypy_cache *.egg-info
 
 distclean: clean
 	rm -rf $(VENV)

@@ -10,6 +10,8 @@ import json
 import statistics
 import time
 from collections.abc import Callable
+from functools import partial
+from typing import Any
 
 import numpy as np
 
@@ -25,7 +27,7 @@ def median_time(fn: Callable[[], object], number: int, repeat: int) -> float:
     return statistics.median(samples)
 
 
-def bench_policy(name: str, repeat: int) -> dict:
+def bench_policy(name: str, repeat: int) -> dict[str, Any]:
     from cdpr_ros.control.policy import FastPolicy, config_from_entry, load_policy
     from cdpr_ros.model.robot import load_robot
     from cdpr_ros.rl.tracking_task import make_task
@@ -39,14 +41,14 @@ def bench_policy(name: str, repeat: int) -> dict:
             "speedup": predict / numpy_path}
 
 
-def bench_env(repeat: int) -> dict:
+def bench_env(repeat: int) -> dict[str, float]:
     from cdpr_ros.rl.env import CDPREnv, CDPRVecEnv
 
     env = CDPREnv()
     env.reset(seed=0)
     action = np.zeros(4, dtype=np.float32)
 
-    def single():
+    def single() -> None:
         _, _, term, trunc, _ = env.step(action)
         if term or trunc:
             env.reset()
@@ -56,12 +58,11 @@ def bench_env(repeat: int) -> dict:
         vec = CDPRVecEnv(n, seed=0)
         vec.reset()
         actions = np.zeros((n, 4), dtype=np.float32)
-        out[f"vec{n}_steps_per_s"] = n / median_time(lambda v=vec, a=actions: v.step(a), 20,
-                                                     repeat)
+        out[f"vec{n}_steps_per_s"] = n / median_time(partial(vec.step, actions), 20, repeat)
     paper = CDPREnv(mode="paper")
     paper.reset(seed=0)
 
-    def paper_step():
+    def paper_step() -> None:
         _, _, term, trunc, _ = paper.step(action)
         if term or trunc:
             paper.reset()
@@ -81,9 +82,9 @@ def main() -> int:
     torch.set_num_threads(1)
     from cdpr_ros.rl.manifest import read_manifest
 
-    results = {"policies": [bench_policy(n, args.repeat)
-                            for n in sorted(read_manifest()["policies"])],
-               "env": bench_env(args.repeat)}
+    results: dict[str, Any] = {
+        "policies": [bench_policy(n, args.repeat) for n in sorted(read_manifest()["policies"])],
+        "env": bench_env(args.repeat)}
     print(f"policy inference, one observation (median of {args.repeat}):")
     for r in results["policies"]:
         print(f"  {r['policy']:<15} SB3 predict {r['predict_us']:7.1f} us   "

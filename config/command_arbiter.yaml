@@ -1,5 +1,5 @@
+# command_arbiter: only what differs from the defaults in cdpr_ros/nodes/command_arbiter.py's
+# PARAMETERS table (controllers [pid, policy], active_controller pid, max_command_age 0.5 s):
+# nothing, so far.
 command_arbiter:
-  ros__parameters:
-    controllers: [pid, policy]      # each publishes on cdpr/<name>/cable_forces
-    active_controller: pid
-    max_command_age: 0.5            # s
+  ros__parameters: {}

@@ -1,9 +1,6 @@
+# policy_controller: only what differs from the defaults in cdpr_ros/nodes/policy_controller.py's
+# PARAMETERS table (README.md lists it): nothing, so far. The defaults: the trpo policy of
+# policies/manifest.json on cdpr4 at 10 Hz (its training period), timer trigger.
+#   ros2 run cdpr_ros policy_controller --ros-args --params-file config/policy_controller.yaml
 policy_controller:
-  ros__parameters:
-    robot: cdpr4
-    control_rate: 10.0              # Hz (the policies were trained at 0.1 s)
-    trigger: timer                  # timer | state (lockstep)
-    output_topic: cdpr/cable_forces # cdpr/<name>/cable_forces behind a command_arbiter
-    controller_name: policy         # "policy" = the policy's name
-    policy: trpo                    # trpo | ppo | ppo_discrete | ddpg | td3 | path to a zip
-    policies_dir: ""                # "" = the package's policies/
+  ros__parameters: {}

@@ -4,7 +4,8 @@ Real-time mode: the plant is integrated up to the current time whenever a comman
 (so each command acts from its arrival, zero-order hold) and on every state tick.
 Lockstep mode: the node owns ``/clock``; it advances exactly one ``control_period`` when the
 command computed from the current state (same stamp) has arrived, or when ``lockstep_timeout``
-of wall time passes (the held command is then reused and a gap counted).
+of wall time passes (the held command is then reused and a gap counted). The rules are
+:mod:`cdpr_ros.model.simulator`'s; this node wires them to topics, timers and parameters.
 
 A hardware driver that replaces this node must provide the same contract: subscribe to
 ``cdpr/cable_forces`` (cdpr_msgs/CableForces, N), publish ``cdpr/state``
@@ -14,6 +15,7 @@ A hardware driver that replaces this node must provide the same contract: subscr
 from __future__ import annotations
 
 import time
+from typing import Any
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -21,7 +23,7 @@ from cdpr_msgs.msg import CableForces, EndEffectorState
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point
 from rclpy.node import Node
-from rclpy.parameter import Parameter
+from rclpy.timer import Timer
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import ColorRGBA
 from std_srvs.srv import Trigger
@@ -30,6 +32,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from cdpr_ros.model.dynamics import INTEGRATION_MODES, Plant, Realism
 from cdpr_ros.model.kinematics import cable_lengths
 from cdpr_ros.model.robot import load_robot
+from cdpr_ros.model.simulator import LockstepStepper, RealTimeStepper, Tick
 from cdpr_ros.ros.contract import (
     COMMAND_QOS,
     COMMAND_TOPIC,
@@ -39,142 +42,131 @@ from cdpr_ros.ros.contract import (
     STATE_TOPIC,
 )
 from cdpr_ros.ros.conversions import ns_to_stamp, set_xyz, stamp_to_ns
-from cdpr_ros.ros.params import accepted, describe, finite_vector, period_of, rejected
+from cdpr_ros.ros.params import Param, ParameterTable, finite_vector, period_of
 from cdpr_ros.ros.runner import run_node
+
+PARAMETERS = ParameterTable(
+    Param("robot", "cdpr4",
+          "robot description: a name in config/ (cdpr4, cdpr8) or a YAML path", read_only=True),
+    Param("frame_id", "world", "frame of the state", read_only=True),
+    Param("initial_position", [0.0, 0.0, 1.0],
+          "start (and reset) position of the end effector", unit="m"),
+    Param("integration_mode", "fine",
+          "fine (velocity-Verlet sub-steps at physics_rate) or paper (Euler at the period; "
+          "step-exact with the paper only in lockstep)", choices=INTEGRATION_MODES,
+          read_only=True),
+    Param("physics_rate", 1000.0, "sub-step rate of the fine integrator", unit="Hz",
+          low=10.0, high=100000.0),
+    Param("state_rate", 100.0, "state publication rate in real time", unit="Hz",
+          low=1.0, high=2000.0),
+    Param("marker_rate", 10.0, "RViz marker rate (0 = off)", unit="Hz", low=0.0, high=60.0),
+    Param("lockstep", False, "advance one control_period per received command, publishing "
+          "/clock", read_only=True),
+    Param("control_period", 0.1, "lockstep step", unit="s", low=0.001, high=2.0),
+    Param("lockstep_timeout", 1.0,
+          "lockstep: wall time to wait for a command before stepping with the held one",
+          unit="s", low=0.001, high=60.0),
+    Param("hold_until_first_command", True,
+          "keep the end effector still (drives braked) until the first valid command",
+          read_only=True),
+    Param("expected_command_period", 0.0,
+          "real time: count a gap when commands are further apart than 1.5 x this (0 = off)",
+          unit="s", low=0.0, high=10.0),
+    Param("sensor_noise", 0.0, "position noise std", unit="m", low=0.0, high=0.1),
+    Param("actuation_noise", 0.0, "tension noise std", unit="N", low=0.0, high=10.0),
+    Param("mass_error", 0.0, "true mass / model mass - 1", low=-0.9, high=10.0,
+          read_only=True),
+)
+
+
+def _step_ns(period: float) -> int:
+    return int(round(period * 1e9))
 
 
 class SimNode(Node):
-    """Point-mass CDPR simulator over the ROS-free core's :class:`Plant`."""
+    """Point-mass CDPR simulator: a :class:`Plant` stepped in real time or in lockstep."""
 
     def __init__(self) -> None:
         super().__init__("sim_node")
-        self.declare_parameter("robot", "cdpr4", describe(
-            "robot description: a name in config/ (cdpr4, cdpr8) or a YAML path", read_only=True))
-        self.declare_parameter("frame_id", "world", describe("frame of the state", read_only=True))
-        self.declare_parameter("initial_position", [0.0, 0.0, 1.0], describe(
-            "start (and reset) position of the end effector, m"))
-        self.declare_parameter("integration_mode", "fine", describe(
-            "fine (velocity-Verlet sub-steps at physics_rate) or paper (Euler at the period; "
-            "step-exact with the paper only in lockstep)", read_only=True,
-            constraints="fine | paper"))
-        self.declare_parameter("physics_rate", 1000.0, describe(
-            "sub-step rate of the fine integrator, Hz", low=10.0, high=100000.0))
-        self.declare_parameter("state_rate", 100.0, describe(
-            "state publication rate in real time, Hz", low=1.0, high=2000.0))
-        self.declare_parameter("marker_rate", 10.0, describe(
-            "RViz marker rate, Hz (0 = off)", low=0.0, high=60.0))
-        self.declare_parameter("lockstep", False, describe(
-            "advance one control_period per received command, publishing /clock",
-            read_only=True))
-        self.declare_parameter("control_period", 0.1, describe(
-            "lockstep step, s", low=0.001, high=2.0))
-        self.declare_parameter("lockstep_timeout", 1.0, describe(
-            "lockstep: wall seconds to wait for a command before stepping with the held one",
-            low=0.001, high=60.0))
-        self.declare_parameter("hold_until_first_command", True, describe(
-            "keep the end effector still (drives braked) until the first valid command",
-            read_only=True))
-        self.declare_parameter("expected_command_period", 0.0, describe(
-            "real time: count a gap when commands are further apart than 1.5 x this, s "
-            "(0 = off)", low=0.0, high=10.0))
-        self.declare_parameter("sensor_noise", 0.0, describe(
-            "position noise std, m", low=0.0, high=0.1))
-        self.declare_parameter("actuation_noise", 0.0, describe(
-            "tension noise std, N", low=0.0, high=10.0))
-        self.declare_parameter("mass_error", 0.0, describe(
-            "true mass / model mass - 1", low=-0.9, high=10.0, read_only=True))
-
-        self.robot = load_robot(self.get_parameter("robot").value)
-        mode = self.get_parameter("integration_mode").value
-        if mode not in INTEGRATION_MODES:
-            raise ValueError(f"integration_mode must be one of {INTEGRATION_MODES}, got {mode!r}")
-        self.frame_id = self.get_parameter("frame_id").value
-        self.initial = finite_vector(self.get_parameter("initial_position").value, 3,
-                                     "initial_position")
-        self._check_inside(self.initial)
+        values = PARAMETERS.declare(self)
+        self.robot = load_robot(values["robot"])
+        reason = self._validate(values, values)
+        if reason:
+            raise ValueError(reason)
+        self.frame_id = values["frame_id"]
+        self.initial = np.asarray(values["initial_position"], dtype=np.float64)
         self.plant = Plant(
-            self.robot, 1, mode, 1.0 / self.get_parameter("physics_rate").value,
-            Realism(mass_error=self.get_parameter("mass_error").value,
-                    sensor_noise=self.get_parameter("sensor_noise").value,
-                    actuation_noise=self.get_parameter("actuation_noise").value))
+            self.robot, 1, values["integration_mode"], 1.0 / values["physics_rate"],
+            Realism(mass_error=values["mass_error"], sensor_noise=values["sensor_noise"],
+                    actuation_noise=values["actuation_noise"]))
         self.plant.reset(self.initial[None])
-        self.command = np.zeros(self.robot.n_cables)
-        self.lockstep = bool(self.get_parameter("lockstep").value)
-        self.period = float(self.get_parameter("control_period").value)
-        self.timeout = float(self.get_parameter("lockstep_timeout").value)
-        self.expected_period = float(self.get_parameter("expected_command_period").value)
-
-        self.braked = bool(self.get_parameter("hold_until_first_command").value)
-        self.counts = {"commands": 0, "rejected": 0, "clipped": 0, "gaps": 0}
         self.last_controller = ""
-        self._last_arrival: float | None = None
 
         self.state_pub = self.create_publisher(EndEffectorState, STATE_TOPIC, STATE_QOS)
         self.marker_pub = self.create_publisher(MarkerArray, MARKERS_TOPIC, MARKER_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_subscription(CableForces, COMMAND_TOPIC, self._on_command, COMMAND_QOS)
         self.create_service(Trigger, "~/reset", self._on_reset)
-        self.add_on_set_parameters_callback(self._on_set_parameters)
+        PARAMETERS.bind(self, validate=self._validate, apply=self._apply)
 
-        self._marker_timer = None
-        self._set_marker_rate(self.get_parameter("marker_rate").value)
+        self._marker_timer: Timer | None = None
+        self._set_marker_rate(values["marker_rate"])
         self.create_timer(1.0, self._publish_diagnostics)
-        if self.lockstep:
+        self.stepper: LockstepStepper | RealTimeStepper
+        if values["lockstep"]:
             self.clock_pub = self.create_publisher(Clock, "/clock", 10)
-            self.sim_ns = 0
-            self.waiting_since = time.monotonic()
-            self.started = False
-            self.step_ns = int(round(self.period * 1e9))
-            self._publish_clock()
-            self.publish_state(self.sim_ns)
-            self._lockstep_timer = self.create_timer(0.005, self._lockstep_tick)
+            self.stepper = LockstepStepper(self.plant, _step_ns(values["control_period"]),
+                                           values["lockstep_timeout"], time.monotonic())
+            self._publish_step(self.stepper.sim_ns)
+            self.create_timer(0.005, self._lockstep_tick)
+            how = f"lockstep at {values['control_period']} s"
         else:
-            self.last_ns = self.get_clock().now().nanoseconds
-            self._state_timer = self.create_timer(period_of(
-                self.get_parameter("state_rate").value), self._realtime_tick)
-        self.get_logger().info(
-            f"{self.robot.name}: {self.robot.n_cables} cables, {mode} physics, "
-            f"{'lockstep at ' + str(self.period) + ' s' if self.lockstep else 'real time'}")
+            self.stepper = RealTimeStepper(
+                self.plant, self.get_clock().now().nanoseconds,
+                values["hold_until_first_command"], values["expected_command_period"])
+            self._state_timer = self.create_timer(period_of(values["state_rate"]),
+                                                  self._realtime_tick)
+            how = "real time"
+        self.get_logger().info(f"{self.robot.name}: {self.robot.n_cables} cables, "
+                               f"{values['integration_mode']} physics, {how}")
 
     # -------------------------------------------------------------------- parameters
-    def _check_inside(self, p: np.ndarray) -> None:
-        if not self.robot.workspace.contains(p):
-            ws = self.robot.workspace
-            raise ValueError(f"initial_position {p.tolist()} is outside the workspace "
-                             f"{ws.low.tolist()}..{ws.high.tolist()}")
+    def _validate(self, changes: dict[str, Any], values: dict[str, Any]) -> str | None:
+        """Types, ranges (NaN included) and choices are the table's; the start must be inside."""
+        if "initial_position" in changes:
+            try:
+                p = finite_vector(changes["initial_position"], 3, "initial_position")
+            except (TypeError, ValueError) as exc:
+                return str(exc)
+            if not self.robot.workspace.contains(p):
+                ws = self.robot.workspace
+                return (f"initial_position {p.tolist()} is outside the workspace "
+                        f"{ws.low.tolist()}..{ws.high.tolist()}")
+        return None
 
-    def _on_set_parameters(self, params: list[Parameter]):
-        for param in params:
-            if param.name == "initial_position":
-                try:
-                    p = finite_vector(param.value, 3, "initial_position")
-                    self._check_inside(p)
-                except (TypeError, ValueError) as exc:
-                    return rejected(str(exc))
-            # Types and numeric ranges (NaN included) are enforced by the descriptors.
-        for param in params:  # all valid: apply
-            if param.name == "initial_position":
-                self.initial = np.asarray(param.value, dtype=np.float64)
-            elif param.name == "physics_rate":
-                self.plant.physics_dt = 1.0 / param.value
-            elif param.name == "state_rate" and not self.lockstep:
-                self._state_timer.timer_period_ns = int(1e9 / param.value)
-                self._state_timer.reset()
-            elif param.name == "marker_rate":
-                self._set_marker_rate(param.value)
-            elif param.name == "control_period":
-                self.period = param.value
-                if self.lockstep:
-                    self.step_ns = int(round(param.value * 1e9))
-            elif param.name == "lockstep_timeout":
-                self.timeout = param.value
-            elif param.name == "expected_command_period":
-                self.expected_period = param.value
-            elif param.name == "sensor_noise":
-                self.plant.realism.sensor_noise = param.value
-            elif param.name == "actuation_noise":
-                self.plant.realism.actuation_noise = param.value
-        return accepted()
+    def _apply(self, changes: dict[str, Any]) -> None:
+        stepper = self.stepper
+        for name, value in changes.items():
+            if name == "initial_position":
+                self.initial = np.asarray(value, dtype=np.float64)
+            elif name == "physics_rate":
+                self.plant.physics_dt = 1.0 / value
+            elif name == "marker_rate":
+                self._set_marker_rate(value)
+            elif name == "sensor_noise":
+                self.plant.realism.sensor_noise = value
+            elif name == "actuation_noise":
+                self.plant.realism.actuation_noise = value
+            elif isinstance(stepper, RealTimeStepper):
+                if name == "state_rate":
+                    self._state_timer.timer_period_ns = int(1e9 / value)
+                    self._state_timer.reset()
+                elif name == "expected_command_period":
+                    stepper.expected_command_period = value
+            elif name == "control_period":
+                stepper.step_ns = _step_ns(value)
+            elif name == "lockstep_timeout":
+                stepper.timeout = value
 
     def _set_marker_rate(self, rate: float) -> None:
         if self._marker_timer is not None:
@@ -184,83 +176,53 @@ class SimNode(Node):
             self._marker_timer = self.create_timer(1.0 / rate, self._publish_markers)
 
     # ----------------------------------------------------------------------- commands
-    def _validate(self, msg: CableForces) -> np.ndarray | None:
-        tensions = np.asarray(msg.tensions, dtype=np.float64)
-        if tensions.shape != (self.robot.n_cables,) or not np.all(np.isfinite(tensions)):
-            self.counts["rejected"] += 1
+    def _on_command(self, msg: CableForces) -> None:
+        checked = self.stepper.check(msg.tensions)
+        counts = self.stepper.counts
+        if checked.tensions is None:
             self.get_logger().warning(
                 f"rejected command from {msg.controller!r}: need {self.robot.n_cables} finite "
-                f"tensions, got {list(msg.tensions)} ({self.counts['rejected']} rejected)",
+                f"tensions, got {list(msg.tensions)} ({counts.rejected} rejected)",
                 throttle_duration_sec=1.0)
-            return None
-        clipped = self.plant.clip(tensions)
-        if np.any(clipped != tensions):
-            self.counts["clipped"] += 1
+            return
+        if checked.clipped:
             self.get_logger().warning(
                 f"clipped command from {msg.controller!r} to [{self.robot.tension_min}, "
-                f"{self.robot.tension_max}] N ({self.counts['clipped']} clipped)",
+                f"{self.robot.tension_max}] N ({counts.clipped} clipped)",
                 throttle_duration_sec=1.0)
-        return clipped
-
-    def _on_command(self, msg: CableForces) -> None:
-        tensions = self._validate(msg)
-        if tensions is None:
-            return
-        self.counts["commands"] += 1
         self.last_controller = msg.controller
-        if self.lockstep:
-            if stamp_to_ns(msg.header.stamp) == self.sim_ns:
-                self.command = tensions
-                self._advance_lockstep()
-            return
-        now_wall = time.monotonic()
-        if (self.expected_period > 0 and self._last_arrival is not None
-                and now_wall - self._last_arrival > 1.5 * self.expected_period):
-            self._count_gap()
-        self._last_arrival = now_wall
-        self._integrate_to(self.get_clock().now().nanoseconds)
-        self.command = tensions
-        self.braked = False
-
-    # --------------------------------------------------------------------- real time
-    def _integrate_to(self, now_ns: int) -> None:
-        dt = (now_ns - self.last_ns) * 1e-9
-        if dt > 0:
-            if not self.braked:
-                self.plant.step(self.command[None], dt)
-            self.last_ns = now_ns
+        if isinstance(self.stepper, LockstepStepper):
+            if self.stepper.on_command(checked.tensions, stamp_to_ns(msg.header.stamp),
+                                       time.monotonic()):
+                self._publish_step(self.stepper.sim_ns)
+        elif self.stepper.on_command(checked.tensions, self.get_clock().now().nanoseconds,
+                                     time.monotonic()):
+            self._publish_diagnostics()  # a gap is reported at once
 
     def _realtime_tick(self) -> None:
         now = self.get_clock().now().nanoseconds
-        self._integrate_to(now)
+        assert isinstance(self.stepper, RealTimeStepper)
+        self.stepper.integrate_to(now)
         self.publish_state(now)
 
-    # ---------------------------------------------------------------------- lockstep
-    def _publish_clock(self) -> None:
-        self.clock_pub.publish(Clock(clock=ns_to_stamp(self.sim_ns, Time)))
-
-    def _advance_lockstep(self) -> None:
-        self.plant.step(self.command[None], self.step_ns * 1e-9)
-        self.sim_ns += self.step_ns
-        self.started = True
-        self.waiting_since = time.monotonic()
-        self._publish_clock()
-        self.publish_state(self.sim_ns)
-
     def _lockstep_tick(self) -> None:
-        waited = time.monotonic() - self.waiting_since
-        if not self.started:
-            if waited > 0.5:  # nobody answered yet: say the first state again
-                self.waiting_since = time.monotonic()
-                self._publish_clock()
-                self.publish_state(self.sim_ns)
-            return
-        if waited > self.timeout:
-            self._count_gap()
+        stepper = self.stepper
+        assert isinstance(stepper, LockstepStepper)
+        waiting_for = stepper.sim_ns
+        tick = stepper.tick(time.monotonic())
+        if tick is Tick.TIMEOUT:
+            self._publish_diagnostics()  # a gap is reported at once
             self.get_logger().warning(
-                f"no command for t={self.sim_ns * 1e-9:.3f} s within {self.timeout} s: holding "
-                f"the last one ({self.counts['gaps']} gaps)", throttle_duration_sec=1.0)
-            self._advance_lockstep()
+                f"no command for t={waiting_for * 1e-9:.3f} s within "
+                f"{stepper.timeout} s: holding the last one ({stepper.counts.gaps} gaps)",
+                throttle_duration_sec=1.0)
+        if tick is not Tick.NOTHING:
+            self._publish_step(stepper.sim_ns)
+
+    def _publish_step(self, sim_ns: int) -> None:
+        """Lockstep: the simulation time on /clock, then the state at it."""
+        self.clock_pub.publish(Clock(clock=ns_to_stamp(sim_ns, Time)))
+        self.publish_state(sim_ns)
 
     # ---------------------------------------------------------------------- outputs
     def publish_state(self, stamp_ns: int) -> None:
@@ -275,9 +237,7 @@ class SimNode(Node):
         self.state_pub.publish(msg)
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response):
-        self.plant.reset(self.initial[None])
-        self.command = np.zeros(self.robot.n_cables)
-        self.braked = bool(self.get_parameter("hold_until_first_command").value)
+        self.stepper.reset(self.initial)
         response.success = True
         response.message = f"reset to {self.initial.tolist()}"
         return response
@@ -308,18 +268,14 @@ class SimNode(Node):
             m.header.frame_id = self.frame_id
         self.marker_pub.publish(MarkerArray(markers=[cables, effector, exits]))
 
-    def _count_gap(self) -> None:
-        """A control period without a fresh command: count it and report at once."""
-        self.counts["gaps"] += 1
-        self._publish_diagnostics()
-
     def _publish_diagnostics(self) -> None:
         status = DiagnosticStatus(level=DiagnosticStatus.OK, name="cdpr/sim_node",
                                   message="running", hardware_id=self.robot.name)
-        if self.counts["rejected"] or self.counts["gaps"]:
+        counts = self.stepper.counts
+        if counts.rejected or counts.gaps:
             status.level = DiagnosticStatus.WARN
             status.message = "rejected commands or gaps"
-        values = dict(self.counts, controller=self.last_controller)
+        values = dict(counts.as_dict(), controller=self.last_controller)
         status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()

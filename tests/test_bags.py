@@ -1,4 +1,5 @@
-"""cdpr_ros.bags and cdpr-bag, without ROS: definitions, rolling-split writer, fixture bags, CLI.
+"""cdpr_ros.bags and cdpr-bag, without DDS: definitions, rolling-split writer, fixture bags, CLI,
+playback planning, and the bag nodes' parameter tables and config files.
 
 The fixture bags (real `ros2 bag` output, read-only) live in ../shared/fixtures/rosbag2 beside
 the repo; tests that need them skip when it is absent. Nothing may be written into that folder.
@@ -16,21 +17,34 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from rosbags.interfaces import MessageDefinitionFormat
+from rosbags.interfaces import (
+    Connection,
+    ConnectionExtRosbag2,
+    MessageDefinition,
+    MessageDefinitionFormat,
+)
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from cdpr_ros.bags import (
+    COMPRESSIONS,
+    STORAGES,
     BagError,
     BagReader,
     BagWriter,
     MessageDefinitions,
+    PlaybackClock,
+    TopicSelection,
     TopicSpec,
     find_interface_file,
+    parse_remap,
+    plan_playback,
+    playback_window,
     summarize,
 )
+from cdpr_ros.bags.metadata import EMPTY_START, time_span
 from cdpr_ros.cli import bag as bag_cli
-from cdpr_ros.nodes.bag_player import PlaybackClock
+from cdpr_ros.nodes import bag_player, bag_recorder
 
 REPO = Path(__file__).resolve().parents[1]
 VENV_BIN = REPO / ".venv" / "bin"
@@ -378,3 +392,101 @@ def test_playback_clock_rate_and_pause():
     assert clock.wall_due(3_000) == 10_500
     clock.set_rate(1.0)
     assert clock.wall_due(3_000) == 11_000
+
+
+def test_playback_window_is_relative_to_the_first_message():
+    assert playback_window((5_000_000_000, 9_000_000_000), 0.05, 0.08) == \
+        (5_050_000_000, 5_130_000_000)
+    assert playback_window((5_000_000_000, 9_000_000_000), 0.0, 0.0) == (5_000_000_000, None)
+    assert playback_window(None, 1.0, 0.0) == (1_000_000_000, None)  # an empty bag
+
+
+def test_time_span_over_files_with_messages():
+    def entry(start: int, duration: int, count: int) -> dict:
+        return {"starting_time": {"nanoseconds_since_epoch": start},
+                "duration": {"nanoseconds": duration}, "message_count": count}
+
+    assert time_span([entry(300, 50, 2), entry(100, 10, 1), entry(0, 999, 0)]) == (100, 250)
+    assert time_span([entry(EMPTY_START, 0, 0)]) == (EMPTY_START, 0)
+
+
+# ---- topic selection, remaps, playback plan --------------------------------------------------
+
+def test_topic_selection():
+    sel = TopicSelection.of(["a", "/_hidden/listed"], "/cdpr/.*", False)
+    assert sel.wants("/a") and sel.wants("/_hidden/listed") and sel.wants("/cdpr/state")
+    assert not sel.wants("/cdpr/_x") and not sel.wants("/cdprx") and not sel.wants("/b")
+    every = TopicSelection.of([], "", True)
+    assert every.wants("/anything") and not every.wants("/x/_action/status")
+    assert TopicSelection.of([], "", False).empty and not every.empty
+    assert sel.describe() == "regex '/cdpr/.*', /_hidden/listed /a"
+    with pytest.raises(BagError, match=r"invalid regex '\('"):
+        TopicSelection.of([], "(", False)
+
+
+def test_parse_remap():
+    assert parse_remap(["a:=/b", " /c := d "]) == {"/a": "/b", "/c": "/d"}
+    for bad in ("/a", ":=/b", "/a:="):
+        with pytest.raises(ValueError, match=f"remap rule '{bad}' is not 'from:=to'"):
+            parse_remap([bad])
+    with pytest.raises(ValueError, match="remap rule '/a:=/b c': no spaces"):
+        parse_remap(["/a:=/b c"], lambda name: "no spaces" if " " in name else "")
+
+
+def connection(cid: int, topic: str, msgtype: str) -> Connection:
+    return Connection(cid, topic, msgtype, MessageDefinition(MessageDefinitionFormat.NONE, ""),
+                      "", 1, ConnectionExtRosbag2("cdr", []), None)
+
+
+def test_playback_plan_filters_renames_and_skips():
+    conns = [connection(1, "/a", "std_msgs/msg/String"), connection(2, "b", "std_msgs/msg/String"),
+             connection(3, "/c", "nope_msgs/msg/X"), connection(4, "/d", "std_msgs/msg/Bool"),
+             connection(5, "/a", "std_msgs/msg/String")]  # a second publisher of /a
+    plan = plan_playback(conns, set(), {"/b": "/a", "/d": "/a", "/zz": "/y"},
+                         lambda t: not t.startswith("nope"))
+    assert list(plan.outputs) == ["/a"] and plan.outputs["/a"][1] is conns[0]
+    assert plan.routes == {1: "/a", 2: "/a", 5: "/a"}
+    assert plan.skipped == {"/c": "nope_msgs/msg/X",
+                            "/d": "std_msgs/msg/Bool, /a already plays std_msgs/msg/String"}
+    assert plan.unused_remaps == ["/zz"] and plan.missing == []
+    only = plan_playback(conns, {"/b", "/nope"}, {}, lambda t: True)
+    assert only.routes == {2: "/b"} and only.missing == ["/nope"]
+
+
+# ---- the bag nodes' parameter tables and config files ------------------------------------------
+
+NODE_TABLES = {"bag_recorder": bag_recorder, "bag_player": bag_player}
+
+
+def test_recorder_table_checks():
+    table, validate = bag_recorder.PARAMETERS, bag_recorder.validate
+    assert table["storage"].choices == STORAGES and table["compression"].choices == COMPRESSIONS
+    values = table.defaults()
+    for name, bad in (("storage", "rosbag1"), ("compression", "lz4")):  # from the choices
+        reason = table.check({name: bad}, {**values, name: bad}, validate)
+        assert reason and name in reason and repr(bad) in reason
+        assert ", ".join(table[name].choices) in reason
+    assert table.check(values, values, validate) == \
+        "nothing to record: set topics, regex or all:=true"
+    ok = {**values, "topics": ["/a"]}
+    assert table.check(ok, ok, validate) is None
+    assert validate({"regex": "("}, ok).startswith("regex: invalid regex '('")
+    assert validate({"topics": ["/a b"]}, ok).startswith("topics: invalid topic name '/a b'")
+    assert validate({"paused": True}, {**values, "paused": True}) is None  # run-time set
+
+
+def test_player_table_checks():
+    table, validate = bag_player.PARAMETERS, bag_player.validate
+    values = {**table.defaults(), "bag": "some/bag"}
+    assert table.check(values, values, validate) is None
+    assert validate({"bag": ""}, values).startswith("bag: give the bag folder")
+    assert validate({"remap": ["/a"]}, values) == "remap: remap rule '/a' is not 'from:=to'"
+    assert validate({"remap": ["/a:=/b c"]}, values).startswith("remap: remap rule '/a:=/b c': ")
+    assert validate({"topics": ["/ok", "/1bad"]}, values).startswith(
+        "topics: invalid topic name '/1bad'")
+
+
+@pytest.mark.parametrize("node", sorted(NODE_TABLES))
+def test_units_are_in_unit_not_in_the_description(node):
+    for p in NODE_TABLES[node].PARAMETERS:
+        assert not p.description.startswith(("s ", "s;", "Hz ", "bytes ")), p.name

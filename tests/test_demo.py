@@ -34,7 +34,7 @@ def start_demo(tmp_path, ros_env, duration: float):
     tag = uuid.uuid4().hex
     env = dict(ros_env, CDPR_TEST_TAG=tag)
     proc = subprocess.Popen(
-        [sys.executable, "-m", "cdpr_ros.orchestration.demo", "--duration", str(duration), "--out",
+        [sys.executable, "-m", "cdpr_ros.cli.demo", "--duration", str(duration), "--out",
          str(tmp_path / "run")], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
         text=True, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     return proc, tag

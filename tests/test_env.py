@@ -12,6 +12,7 @@ from cdpr_ros.model.kinematics import static_tensions, statically_feasible
 from cdpr_ros.model.robot import load_robot
 from cdpr_ros.rl.env import ENV_ID, CDPREnv, CDPRVecEnv
 from cdpr_ros.rl.task import CDPRTask, TaskConfig
+from cdpr_ros.rl.tracking_task import make_task
 
 ROBOT = load_robot()
 
@@ -72,6 +73,36 @@ def test_leaving_bounds_terminates_without_moving():
     _, reward, terminated, _, reached, out = task.step_tensions(np.zeros((1, 4)))
     assert terminated[0] and out[0] and not reached[0]
     np.testing.assert_array_equal(task.plant.position[0], p0)
+
+
+TRACK = TaskConfig(task="track", target_velocity_obs=True, out_of_bounds_penalty=300.0)
+
+
+@pytest.mark.parametrize("config", [TaskConfig(), TRACK], ids=["reach", "track"])
+def test_a_step_out_of_bounds_is_undone_tensions_included(config):
+    """Both tasks put position, velocity and the applied tensions back: the tensions the plant
+    (and the env's info) report are those that brought the robot where it is."""
+    task = make_task(ROBOT, config, n=2, seed=0)
+    task.reset()
+    p0 = np.array([[0.0, 0.0, 0.16], [0.0, 0.0, 1.0]])
+    v0 = np.array([[0.0, 0.0, -1.0], [0.0, 0.0, 0.0]])
+    task.set_state(p0, v0)
+    held = np.array([[4.0, 5.0, 6.0, 7.0], [4.0, 5.0, 6.0, 7.0]])
+    task.plant.applied[:] = held
+    _, _, terminated, _, _, out = task.step_tensions(np.ones((2, 4)))
+    assert out.tolist() == [True, False] and terminated[0] and not terminated[1]
+    np.testing.assert_array_equal(task.plant.position[0], p0[0])
+    np.testing.assert_array_equal(task.plant.velocity[0], v0[0])
+    np.testing.assert_array_equal(task.plant.applied[0], held[0])
+    np.testing.assert_array_equal(task.plant.applied[1], np.ones(4))  # this one moved on
+    assert task.plant.position[1, 2] < 1.0
+
+    env = CDPREnv(config=config)
+    env.reset(seed=0, options={"position": p0[0], "velocity": v0[0]})
+    env.task.plant.applied[:] = held[0]
+    *_, info = env.step(np.zeros(4, dtype=np.float32))
+    assert info["out_of_bounds"]
+    np.testing.assert_array_equal(info["tensions"], held[0])
 
 
 def test_truncation_after_max_steps_plus_one():

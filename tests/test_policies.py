@@ -11,7 +11,7 @@ import pytest
 from cdpr_ros.control.policy import FastPolicy, PolicyController, config_from_entry, load_policy
 from cdpr_ros.model.robot import load_robot
 from cdpr_ros.paths import policies_dir
-from cdpr_ros.rl.manifest import PolicyError, read_manifest
+from cdpr_ros.rl.manifest import PolicyError, read_manifest, sha256_mismatch
 from cdpr_ros.rl.tracking_task import make_task
 
 ROBOT = load_robot()
@@ -82,6 +82,24 @@ def test_corrupt_zip_is_refused(policy_copy):
     data[len(data) // 2] ^= 0xFF
     (policy_copy / "trpo.zip").write_bytes(bytes(data))
     with pytest.raises(PolicyError, match="sha256"):
+        load_policy("trpo", policy_copy)
+
+
+def test_sha256_mismatch_names_the_problem(policy_copy):
+    entry = read_manifest(policy_copy)["policies"]["trpo"]
+    assert sha256_mismatch(policy_copy / "trpo.zip", entry) is None
+    wrong = sha256_mismatch(policy_copy / "trpo.zip", {**entry, "sha256": "0" * 64})
+    assert wrong is not None and f"the manifest says {'0' * 64}" in wrong
+    assert sha256_mismatch(policy_copy / "other.zip", entry) == (
+        f"file {policy_copy / 'other.zip'} is missing")
+
+
+def test_unknown_algorithm_in_the_manifest_is_refused(policy_copy):
+    path = policy_copy / "manifest.json"
+    data = json.loads(path.read_text())
+    data["policies"]["trpo"]["algo"] = "a2c"
+    path.write_text(json.dumps(data))
+    with pytest.raises(PolicyError, match="policy 'trpo': unknown algorithm 'a2c'"):
         load_policy("trpo", policy_copy)
 
 

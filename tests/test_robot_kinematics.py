@@ -11,6 +11,7 @@ from cdpr_ros.model.kinematics import (
     distribute_tensions,
     forward_kinematics,
     jacobian,
+    sample_feasible,
     static_tensions,
     statically_feasible,
     wrench_feasible,
@@ -114,3 +115,22 @@ def test_closed_form_static_feasibility_agrees_with_lp():
     np.testing.assert_array_equal(fast, lp)
     # the top centre of the box cannot be held: cables are nearly horizontal there
     assert not statically_feasible(robot, np.array([0.0, 0.0, 3.07]))
+
+
+def test_sampled_points_are_inside_the_margin_and_holdable():
+    robot = load_robot()
+    pts = sample_feasible(robot, np.random.default_rng(0), 500, margin=0.05)
+    assert pts.shape == (500, 3)
+    assert np.all(pts >= robot.workspace.low + 0.05) and np.all(pts <= robot.workspace.high - 0.05)
+    assert np.all(statically_feasible(robot, pts))
+    again = sample_feasible(robot, np.random.default_rng(0), 500, margin=0.05)
+    np.testing.assert_array_equal(pts, again)  # a function of the generator's state only
+
+
+def test_target_box_is_the_workspace_unless_given():
+    robot = load_robot()
+    assert robot.target_bounds is not None  # the paper's target box, from the YAML
+    np.testing.assert_array_equal(robot.target_box.low, robot.target_bounds.low)
+    plain = RobotDescription(A)
+    assert plain.target_bounds is None and plain.target_box is plain.workspace
+    assert plain.to_dict()["target_bounds"] == plain.to_dict()["workspace"]

@@ -7,7 +7,8 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 from cdpr_ros.control.base import Setpoint, State
-from cdpr_ros.control.pid import PIDController, load_gains
+from cdpr_ros.control.gains import load_gains
+from cdpr_ros.control.pid import PIDController
 from cdpr_ros.model.robot import load_robot
 from cdpr_ros.rl.env import CDPREnv, CDPRVecEnv, MultiRateVecEnv
 from cdpr_ros.rl.task import TaskConfig

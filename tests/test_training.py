@@ -10,6 +10,7 @@ import pytest
 from cdpr_ros.control.policy import PolicyController, load_policy
 from cdpr_ros.model.robot import load_robot
 from cdpr_ros.paths import config_dir
+from cdpr_ros.rl.algorithms import ALGORITHMS, algorithm_class
 from cdpr_ros.rl.schedules import cosine_warmup
 from cdpr_ros.rl.training import TrainSpec, train
 
@@ -54,3 +55,15 @@ def test_tiny_training_saves_registers_and_loads(tmp_path, algo):
 def test_unknown_algorithm_rejected():
     with pytest.raises(ValueError, match="unknown algorithm"):
         TrainSpec(algo="a2c", name="x")
+
+
+def test_every_algorithm_has_its_class_and_every_yaml_a_known_algorithm():
+    from stable_baselines3.common.base_class import BaseAlgorithm
+
+    for algo in ALGORITHMS:
+        assert issubclass(algorithm_class(algo), BaseAlgorithm)
+    assert algorithm_class("ppo_discrete") is algorithm_class("ppo")
+    with pytest.raises(ValueError, match="unknown algorithm 'sac'"):
+        algorithm_class("sac")
+    for path in sorted((config_dir() / "train").glob("*.yaml")):
+        assert TrainSpec.from_yaml(path).algo in ALGORITHMS, path.name

@@ -46,12 +46,12 @@ def isolate_dds() -> None:
 def shipped_policies() -> dict[str, str]:
     """Manifest name -> sha256 of every policy whose zip is here and matches the manifest."""
     from cdpr_ros.paths import policies_dir
-    from cdpr_ros.rl.manifest import read_manifest, sha256
+    from cdpr_ros.rl.manifest import read_manifest, sha256_mismatch
 
     found = {}
     for name, entry in sorted(read_manifest()["policies"].items()):
         path = policies_dir() / entry["file"]
-        if path.is_file() and sha256(path) == entry.get("sha256"):
+        if sha256_mismatch(path, entry) is None:
             found[name] = entry["sha256"]
         else:
             print(f"skipping policy {name}: {path} missing or not the manifest's", file=sys.stderr)

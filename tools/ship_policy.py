@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 
 from cdpr_ros.paths import policies_dir
-from cdpr_ros.rl.manifest import read_manifest, sha256, write_manifest
+from cdpr_ros.rl.manifest import read_manifest, sha256_mismatch, write_manifest
 
 
 def main(argv: list[str]) -> int:
@@ -19,8 +19,12 @@ def main(argv: list[str]) -> int:
         return 2
     source, name = Path(argv[0]), argv[1]
     entry = read_manifest(source)["policies"].get(name)
-    if entry is None or sha256(source / entry["file"]) != entry["sha256"]:
-        print(f"no intact policy {name!r} in {source}", file=sys.stderr)
+    if entry is None:
+        print(f"no policy {name!r} in {source / 'manifest.json'}", file=sys.stderr)
+        return 1
+    mismatch = sha256_mismatch(source / entry["file"], entry)
+    if mismatch is not None:
+        print(f"policy {name!r} in {source} is not intact: {mismatch}", file=sys.stderr)
         return 1
     target = policies_dir()
     shutil.copy2(source / entry["file"], target / entry["file"])

@@ -9,73 +9,26 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
-from typing import Any
 
-from cdpr_ros.control.base import Controller
-from cdpr_ros.control.pid import PIDController, load_gains
-from cdpr_ros.evaluation.protocols import run_timed, run_waypoints
-from cdpr_ros.evaluation.reporting import plot_runs, write_table
-from cdpr_ros.model.dynamics import Realism
-from cdpr_ros.model.robot import RobotDescription, load_robot
+from cdpr_ros.evaluation.experiments import EXPERIMENTS, available_controllers
+from cdpr_ros.evaluation.runs import write_protocol_table
+from cdpr_ros.model.robot import load_robot
 from cdpr_ros.paths import config_dir
-from cdpr_ros.reference.trajectories import DEFAULT_PERIODS, make_timed, waypoints
+from cdpr_ros.reference.trajectories import PAPER_TRAJECTORIES
 from cdpr_ros.rl.manifest import PolicyError
-from cdpr_ros.rl.task import TaskConfig
 
-PAPER_TRAJECTORIES = ("circle", "spiral1", "spiral2")
-
-
-def make_controller(name: str, robot: RobotDescription, dt: float,
-                    gains: Path | None = None) -> Controller:
-    """``pid`` (tuned gains for ``dt``) or a policy name / zip path from the manifest."""
-    if name == "pid":
-        return PIDController(robot, load_gains(gains, dt))
-    from cdpr_ros.control.policy import PolicyController
-
-    return PolicyController.from_name(robot, name)
-
-
-def evaluate(controllers: list[str], trajectories: list[str], protocol: str, dt: float,
-             mode: str, robot: RobotDescription, gains: Path | None = None,
-             points: int | None = None, budget_s: float | None = None,
-             periods: dict[str, float] | None = None,
-             realism: Realism | None = None) -> tuple[dict, list[dict]]:
-    """Run every controller on every trajectory; returns the table and the raw runs.
-
-    ``budget_s`` is the waypoint protocol's time per waypoint in seconds (default 32 steps),
-    so a sweep over ``dt`` keeps the same time budget.
-    """
-    rows: list[dict[str, Any]] = []
-    runs: list[dict[str, Any]] = []
-    steps = 32 if budget_s is None else max(1, int(round(budget_s / dt)))
-    config = TaskConfig(dt=dt, mode=mode, max_steps=steps, realism=realism or Realism())
-    for traj in trajectories:
-        for name in controllers:
-            ctrl = make_controller(name, robot, dt, gains)
-            if protocol == "waypoint":
-                pts = waypoints(traj, points if traj != "circle" else None)
-                res = run_waypoints(ctrl, robot, pts, config)
-                row = {"controller": name, "trajectory": traj, **res.summary()}
-                runs.append({"label": name, "trajectory": traj, "reference": pts,
-                             "actual": res.positions, "times": res.times,
-                             "errors": res.errors})
-            else:
-                period = (periods or DEFAULT_PERIODS)[traj]
-                timed = make_timed(traj, period=period)
-                res = run_timed(ctrl, robot, timed, dt, mode, realism=realism)
-                row = {"controller": name, "trajectory": traj, "period_s": period,
-                       **res.summary()}
-                runs.append({"label": name, "trajectory": traj, "reference": res.references,
-                             "actual": res.positions, "times": res.times,
-                             "errors": res.errors})
-            rows.append(row)
-    table = {"protocol": protocol, "dt": dt, "mode": mode,
-             "steps_per_waypoint": steps if protocol == "waypoint" else None, "rows": rows}
-    return table, runs
+RESULTS_HELP = {"paper": "Table 1 (waypoint protocol) beside the paper's numbers",
+                "tracking": "timed tracking table at 10 Hz",
+                "sweep": "dt sweep with a fixed time budget (PID re-tuned per dt)",
+                "robustness": "Table 1 under mass error, sensor noise and delay",
+                "metrics": "write each shipped policy's metrics and thresholds into the "
+                           "manifest",
+                "all": "all of the above"}
 
 
 def _cmd_tune(args: argparse.Namespace) -> int:
-    from cdpr_ros.evaluation.tuning import save_gains, tune_pid
+    from cdpr_ros.control.gains import save_gains
+    from cdpr_ros.evaluation.tuning import tune_pid
 
     robot = load_robot(args.robot)
     out = args.out or config_dir() / "pid_gains.yaml"
@@ -94,23 +47,24 @@ def _cmd_table(args: argparse.Namespace) -> int:
     robot = load_robot(args.robot)
     protocols = ["waypoint", "timed"] if args.protocol == "both" else [args.protocol]
     for protocol in protocols:
-        table, runs = evaluate(args.controllers, args.trajectories, protocol, args.dt,
-                               args.mode, robot, args.gains, args.points)
-        stem = args.out / f"{protocol}_table"
-        columns = [("controller", "controller"), ("trajectory", "trajectory"),
-                   ("rms_m", "RMS (m)"), ("max_m", "max (m)"), ("sim_time_s", "sim time (s)"),
-                   ("saturation_share", "saturated share")]
-        if protocol == "timed":
-            columns.insert(2, ("period_s", "period (s)"))
-            columns.insert(6, ("time_to_complete_s", "complete at (s)"))
-        write_table(stem, table, columns,
-                    f"{protocol} protocol, dt = {args.dt:g} s, {args.mode} physics")
-        print(stem.with_suffix(".md").read_text())
-        if not args.no_plots:
-            for traj in args.trajectories:
-                plot_runs(args.out / f"{protocol}_{traj}.png",
-                          [r for r in runs if r["trajectory"] == traj],
-                          f"{traj}, {protocol} protocol, dt = {args.dt:g} s")
+        md = write_protocol_table(args.out, protocol, args.controllers, args.trajectories,
+                                  args.dt, args.mode, robot, args.gains, args.points,
+                                  plots=not args.no_plots)
+        print(md.read_text())
+    return 0
+
+
+def _cmd_results(args: argparse.Namespace) -> int:
+    out = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    controllers = available_controllers(args.controllers)
+    names = list(EXPERIMENTS) if args.command == "all" else [args.command]
+    for name in names:
+        print(f"== {name}: {', '.join(controllers)}", flush=True)
+        EXPERIMENTS[name](out, controllers, args.mode)
+    for md in ("paper_table.md", "tracking_table.md"):
+        if (out / md).is_file() and set(names) & {"paper", "tracking"}:
+            print((out / md).read_text())
     return 0
 
 
@@ -140,9 +94,13 @@ def build_parser() -> argparse.ArgumentParser:
     table.add_argument("--no-plots", action="store_true")
     table.set_defaults(func=_cmd_table)
 
-    from cdpr_ros.evaluation.experiments import add_results_commands
-
-    add_results_commands(sub)
+    for name, text in RESULTS_HELP.items():
+        cmd = sub.add_parser(name, help=text)
+        cmd.add_argument("--controllers", nargs="+", default=None,
+                         help="default: pid and every shipped policy")
+        cmd.add_argument("--mode", default="fine", choices=["fine", "paper"])
+        cmd.add_argument("--out", type=Path, default=Path("results"))
+        cmd.set_defaults(func=_cmd_results)
     return parser
 
 

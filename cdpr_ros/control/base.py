@@ -2,27 +2,14 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from cdpr_ros.model.state import State
+from cdpr_ros.reference.setpoints import Setpoint
 
-@dataclass
-class State:
-    """Measured end-effector state (m, m/s)."""
-
-    position: np.ndarray
-    velocity: np.ndarray
-
-
-@dataclass
-class Setpoint:
-    """Reference for the end effector (m, m/s, m/s^2)."""
-
-    position: np.ndarray
-    velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    acceleration: np.ndarray = field(default_factory=lambda: np.zeros(3))
+__all__ = ["Controller", "Setpoint", "State"]
 
 
 @runtime_checkable

@@ -16,15 +16,14 @@ is saturated, and each axis of it is bounded by ``i_limit`` (N / Ki).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
-import yaml
 
 from cdpr_ros.control.base import Setpoint, State
 from cdpr_ros.model.kinematics import distribute_tensions, jacobian, static_tensions
 from cdpr_ros.model.robot import RobotDescription
-from cdpr_ros.paths import config_dir
+
+MAPPINGS = ("distribution", "transpose")  # force-to-tension mappings, see the module docstring
 
 
 @dataclass
@@ -42,25 +41,8 @@ class PIDGains:
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0):
                 raise ValueError(f"PID gain {name} must be finite and >= 0, got {value}")
-        if self.mapping not in ("transpose", "distribution"):
+        if self.mapping not in MAPPINGS:
             raise ValueError(f"mapping must be 'transpose' or 'distribution', got {self.mapping!r}")
-
-
-def load_gains(path: Path | None, dt: float) -> PIDGains:
-    """Gains for control period ``dt`` from a tuned-gains YAML (the nearest tuned dt).
-
-    ``path`` None means the package's ``config/pid_gains.yaml``.
-    """
-    path = config_dir() / "pid_gains.yaml" if path is None else Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"PID gains file not found: {path} (run `cdpr-eval tune`)")
-    data = yaml.safe_load(path.read_text()) or {}
-    table = data.get("gains", {}) if isinstance(data, dict) else {}
-    if not table:
-        raise ValueError(f"{path}: no 'gains' table")
-    best = min(table, key=lambda key: abs(float(key) - dt))
-    entry = {k: v for k, v in table[best].items() if k != "tuning_cost_m"}
-    return PIDGains(**entry)
 
 
 class PIDController:

@@ -18,18 +18,9 @@ import numpy as np
 from cdpr_ros.control.base import Setpoint, State
 from cdpr_ros.model.robot import RobotDescription
 from cdpr_ros.paths import policies_dir
-from cdpr_ros.rl.manifest import PolicyError, read_manifest, sha256, space_to_dict
+from cdpr_ros.rl.algorithms import algorithm_class
+from cdpr_ros.rl.manifest import PolicyError, read_manifest, sha256_mismatch, space_to_dict
 from cdpr_ros.rl.task import TaskConfig, actions_to_tensions, build_observation
-
-
-def _algo_class(algo: str):
-    from sb3_contrib import TRPO
-    from stable_baselines3 import DDPG, PPO, TD3
-
-    classes = {"trpo": TRPO, "ppo": PPO, "ppo_discrete": PPO, "td3": TD3, "ddpg": DDPG}
-    if algo not in classes:
-        raise PolicyError(f"unknown algorithm {algo!r} in the manifest")
-    return classes[algo]
 
 
 def resolve_policy(name_or_path: str, directory: Path | None = None) -> tuple[Path, dict]:
@@ -58,14 +49,17 @@ def resolve_policy(name_or_path: str, directory: Path | None = None) -> tuple[Pa
 def load_policy(name_or_path: str, directory: Path | None = None) -> tuple[Any, dict]:
     """Load and verify a policy: sha256, then observation/action spaces against the manifest."""
     zip_path, entry = resolve_policy(name_or_path, directory)
-    digest = sha256(zip_path)
-    if digest != entry.get("sha256"):
-        raise PolicyError(f"policy {entry['name']!r}: sha256 of {zip_path} is {digest}, "
-                          f"the manifest says {entry.get('sha256')}")
+    mismatch = sha256_mismatch(zip_path, entry)
+    if mismatch is not None:
+        raise PolicyError(f"policy {entry['name']!r}: {mismatch}")
     if not zipfile.is_zipfile(zip_path):
         raise PolicyError(f"policy {entry['name']!r}: {zip_path} is not a zip file")
     try:
-        model = _algo_class(entry["algo"]).load(zip_path, device="cpu")
+        algo = algorithm_class(entry["algo"])
+    except ValueError as exc:
+        raise PolicyError(f"policy {entry['name']!r}: {exc} (in the manifest)") from exc
+    try:
+        model = algo.load(zip_path, device="cpu")
     except Exception as exc:  # SB3 raises many kinds on a bad zip
         raise PolicyError(f"policy {entry['name']!r}: cannot load {zip_path}: {exc}") from exc
     for key, space in (("observation_space", model.observation_space),
@@ -91,8 +85,8 @@ class FastPolicy:
         policy = model.policy
         self.layers: list[tuple[np.ndarray, np.ndarray]] = []
         self.activations: list[str | None] = []
-        self.discrete: np.ndarray | None = None
-        self.low = self.high = None
+        self.discrete: np.ndarray | None = None  # levels per action of a MultiDiscrete space
+        self.low = self.high = np.zeros(0, dtype=np.float32)  # bounds of a Box space
         if hasattr(policy, "actor") and hasattr(policy.actor, "mu"):  # TD3 / DDPG
             modules = list(policy.actor.mu)
             self.squash = True
@@ -161,9 +155,6 @@ class PolicyController:
         return build_observation(self.robot, self.config, np.asarray(state.position),
                                  np.asarray(state.velocity), np.asarray(setpoint.position),
                                  np.asarray(setpoint.velocity), dt)
-
-    def action(self, obs: np.ndarray) -> np.ndarray:
-        return self.fast(obs)
 
     def compute(self, state: State, setpoint: Setpoint, dt: float) -> np.ndarray:
         action = self.fast(self.observation(state, setpoint, dt))

@@ -7,19 +7,20 @@ on trajectories that are not evaluated here.
 
 from __future__ import annotations
 
-import argparse
 import json
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
 from cdpr_ros.evaluation.reporting import write_table
+from cdpr_ros.evaluation.runs import evaluate
 from cdpr_ros.model.dynamics import Realism
 from cdpr_ros.model.robot import load_robot
+from cdpr_ros.plotting import pyplot
+from cdpr_ros.reference.trajectories import PAPER_TRAJECTORIES
 from cdpr_ros.rl.manifest import read_manifest
 
 CONTROLLER_ORDER = ("ddpg", "td3", "ppo", "ppo_discrete", "trpo", "trpo_track", "ppo_track",
                     "ppo_track_slow", "pid")
-TRAJECTORIES = ("circle", "spiral1", "spiral2")
 # Table 1 of the paper (RMS, m). Their PID row came from another set-up (REFERENCE.md).
 PAPER_TABLE = {
     "ddpg": {"circle": 0.0098, "spiral1": 0.0235, "spiral2": 0.0114},
@@ -48,15 +49,9 @@ def available_controllers(requested: list[str] | None = None) -> list[str]:
     return names
 
 
-def _evaluate(*args: Any, **kwargs: Any):
-    from cdpr_ros.cli.eval import evaluate
-
-    return evaluate(*args, **kwargs)
-
-
 def paper_table(out: Path, controllers: list[str], mode: str) -> dict:
     robot = load_robot()
-    table, _ = _evaluate(controllers, list(TRAJECTORIES), "waypoint", 0.1, mode, robot)
+    table, _ = evaluate(controllers, list(PAPER_TRAJECTORIES), "waypoint", 0.1, mode, robot)
     for row in table["rows"]:
         paper_row = PAPER_TABLE.get(PAPER_ROW.get(row["controller"], ""), {})
         row["paper_rms_m"] = paper_row.get(row["trajectory"])
@@ -79,7 +74,7 @@ def paper_table(out: Path, controllers: list[str], mode: str) -> dict:
 
 
 def tracking_table(out: Path, controllers: list[str], mode: str) -> dict:
-    table, runs = _evaluate(controllers, list(TRAJECTORIES), "timed", 0.1, mode, load_robot())
+    table, runs = evaluate(controllers, list(PAPER_TRAJECTORIES), "timed", 0.1, mode, load_robot())
     table["notes"] = [
         "Timed tracking at 10 Hz: the reference moves in time (circle once in 10 s, each "
         "spiral in 30 s, 2 s smooth start and stop), error |p(t) - p_ref(t)| at every control "
@@ -104,7 +99,7 @@ def dt_sweep(out: Path, controllers: list[str], mode: str,
     rows = []
     for dt in dts:
         for protocol in ("waypoint", "timed"):
-            table, _ = _evaluate(controllers, ["circle"], protocol, dt, mode, robot,
+            table, _ = evaluate(controllers, ["circle"], protocol, dt, mode, robot,
                                  budget_s=3.2)
             for row in table["rows"]:
                 rows.append({"dt": dt, "protocol": protocol, **row})
@@ -116,11 +111,7 @@ def dt_sweep(out: Path, controllers: list[str], mode: str,
 
 
 def _plot_sweep(path: Path, rows: list[dict], controllers: list[str]) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
     for ax, protocol in zip(axes, ("waypoint", "timed"), strict=True):
         for name in controllers:
@@ -144,7 +135,7 @@ def robustness(out: Path, controllers: list[str], mode: str) -> dict:
     robot = load_robot()
     rows = []
     for label, realism in CONDITIONS.items():
-        table, _ = _evaluate(controllers, list(TRAJECTORIES), "waypoint", 0.1, mode, robot,
+        table, _ = evaluate(controllers, list(PAPER_TRAJECTORIES), "waypoint", 0.1, mode, robot,
                              realism=realism)
         rows += [{"condition": label, **row} for row in table["rows"]]
     result = {"protocol": "waypoint", "dt": 0.1, "rows": rows}
@@ -160,8 +151,8 @@ def measure_metrics(policy: str, mode: str = "fine") -> dict[str, float]:
     """The manifest's metrics of one policy (name or zip path): waypoint RMS on the three
     trajectories and timed RMS on the circle, at dt = 0.1 s (m, rounded to 1 um)."""
     robot = load_robot()
-    waypoint, _ = _evaluate([policy], list(TRAJECTORIES), "waypoint", 0.1, mode, robot)
-    timed, _ = _evaluate([policy], ["circle"], "timed", 0.1, mode, robot)
+    waypoint, _ = evaluate([policy], list(PAPER_TRAJECTORIES), "waypoint", 0.1, mode, robot)
+    timed, _ = evaluate([policy], ["circle"], "timed", 0.1, mode, robot)
     metrics = {f"waypoint_{r['trajectory']}_rms_m": round(r["rms_m"], 6)
                for r in waypoint["rows"]}
     metrics["timed_circle_rms_m"] = round(timed["rows"][0]["rms_m"], 6)
@@ -186,33 +177,8 @@ def policy_metrics(out: Path, controllers: list[str], mode: str) -> dict:
     return data
 
 
-def _cmd(args: argparse.Namespace) -> int:
-    out = args.out
-    out.mkdir(parents=True, exist_ok=True)
-    controllers = available_controllers(args.controllers)
-    jobs = {"paper": paper_table, "tracking": tracking_table, "sweep": dt_sweep,
-            "robustness": robustness, "metrics": policy_metrics}
-    names = list(jobs) if args.command == "all" else [args.command]
-    for name in names:
-        print(f"== {name}: {', '.join(controllers)}", flush=True)
-        jobs[name](out, controllers, args.mode)
-    for md in ("paper_table.md", "tracking_table.md"):
-        if (out / md).is_file() and set(names) & {"paper", "tracking"}:
-            print((out / md).read_text())
-    return 0
-
-
-def add_results_commands(sub: argparse._SubParsersAction) -> None:
-    helps = {"paper": "Table 1 (waypoint protocol) beside the paper's numbers",
-             "tracking": "timed tracking table at 10 Hz",
-             "sweep": "dt sweep with a fixed time budget (PID re-tuned per dt)",
-             "robustness": "Table 1 under mass error, sensor noise and delay",
-             "metrics": "write each shipped policy's metrics and thresholds into the manifest",
-             "all": "all of the above"}
-    for name, text in helps.items():
-        cmd = sub.add_parser(name, help=text)
-        cmd.add_argument("--controllers", nargs="+", default=None,
-                         help="default: pid and every shipped policy")
-        cmd.add_argument("--mode", default="fine", choices=["fine", "paper"])
-        cmd.add_argument("--out", type=Path, default=Path("results"))
-        cmd.set_defaults(func=_cmd)
+Experiment = Callable[[Path, list[str], str], dict]
+# name -> experiment(out folder, controllers, physics mode), in the order `all` runs them
+EXPERIMENTS: dict[str, Experiment] = {
+    "paper": paper_table, "tracking": tracking_table, "sweep": dt_sweep,
+    "robustness": robustness, "metrics": policy_metrics}

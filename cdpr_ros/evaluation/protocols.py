@@ -18,6 +18,7 @@ from cdpr_ros.control.base import Controller, Setpoint, State
 from cdpr_ros.model.dynamics import Plant, Realism
 from cdpr_ros.model.robot import RobotDescription
 from cdpr_ros.reference.trajectories import TimedTrajectory
+from cdpr_ros.reference.waypoints import WaypointSequencer
 from cdpr_ros.rl.task import CDPRTask, TaskConfig
 
 
@@ -60,7 +61,6 @@ class TimedResult(_ErrorStats):
     times: np.ndarray
     positions: np.ndarray
     references: np.ndarray
-    tensions: np.ndarray
     dt: float
     duration: float
     tolerance: float
@@ -104,27 +104,30 @@ def run_waypoints(
     """The paper's waypoint protocol (``config.max_steps`` steps per waypoint)."""
     config = config or TaskConfig()
     points = np.asarray(points, dtype=np.float64)
+    # time in control steps; the task's termination (arrived or out of bounds) moves on
+    sequencer = WaypointSequencer(points, config.tolerance, budget=config.max_steps)
+    sequencer.restart(now=0)
     task = CDPRTask(robot, config, n=1, seed=seed)
-    task.set_state(points[0][None], np.zeros((1, 3)), target=points[min(1, len(points) - 1)][None])
+    task.set_state(points[0][None], np.zeros((1, 3)), target=sequencer.target[None])
     controller.reset()
     errors = [0.0]
     times = [0.0]
     positions = [task.plant.position[0].copy()]
     steps = reached = saturated = 0
-    for k in range(1, len(points)):
-        target = points[k]
+    while not sequencer.finished:
+        target = sequencer.target
         task.set_target(target[None])
         setpoint = Setpoint(target)
-        for _ in range(config.max_steps):
+        done = False
+        while not done:
             p, v = task.plant.observe()
             tensions = controller.compute(State(p[0], v[0]), setpoint, config.dt)
             _, _, terminated, _, hit, _ = task.step_tensions(np.asarray(tensions)[None])
             steps += 1
             saturated += _at_limit(robot, task.plant.applied[0])
             positions.append(task.plant.position[0].copy())
-            if terminated[0]:
-                reached += int(hit[0])
-                break
+            reached += int(hit[0])
+            done = sequencer.update(steps, arrived=bool(terminated[0]))
         errors.append(float(np.linalg.norm(task.plant.position[0] - target)))
         times.append(steps * config.dt)
     return WaypointResult(np.array(errors), np.array(times), np.array(positions), reached, steps,
@@ -154,7 +157,6 @@ def run_timed(
     times = np.arange(n_steps + 1) * dt
     positions = np.empty((n_steps + 1, 3))
     refs = np.empty((n_steps + 1, 3))
-    tensions = np.empty((n_steps, robot.n_cables))
     saturated = np.zeros(n_steps, dtype=bool)
     for k in range(n_steps + 1):
         ref = trajectory.sample(times[k])
@@ -166,7 +168,5 @@ def run_timed(
         cmd = controller.compute(State(p[0], v[0]),
                                  Setpoint(ref.position, ref.velocity, ref.acceleration), dt)
         plant.step(np.asarray(cmd)[None], dt)
-        tensions[k] = plant.applied[0]
         saturated[k] = _at_limit(robot, plant.applied[0])
-    return TimedResult(times, positions, refs, tensions, dt, trajectory.duration, tolerance,
-                       saturated)
+    return TimedResult(times, positions, refs, dt, trajectory.duration, tolerance, saturated)

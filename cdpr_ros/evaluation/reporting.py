@@ -8,6 +8,8 @@ from typing import Any
 
 import numpy as np
 
+from cdpr_ros.plotting import pyplot
+
 
 def write_table(path_stem: Path, table: dict[str, Any], columns: list[tuple[str, str]],
                 title: str, notes: list[str] | None = None) -> None:
@@ -46,11 +48,7 @@ def plot_runs(path: Path, runs: list[dict[str, Any]], title: str) -> None:
 
     Each run: ``label``, ``reference`` (K, 3), ``actual`` (M, 3), ``times`` (M,), ``errors``.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     fig, (ax_xy, ax_err) = plt.subplots(1, 2, figsize=(11, 4.5))
     ref_drawn = False
     for run in runs:

@@ -2,10 +2,7 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
-import yaml
 from scipy.optimize import minimize
 
 from cdpr_ros.control.pid import PIDController, PIDGains
@@ -63,20 +60,3 @@ def tune_pid(robot: RobotDescription, dt: float, mode: str = "fine",
                    options={"maxfev": max_evals, "xatol": 0.02, "fatol": 1e-5,
                             "initial_simplex": x0 + np.vstack([np.zeros(3), 0.7 * np.eye(3)])})
     return gains_of(res.x), float(res.fun)
-
-
-def save_gains(path: Path, table: dict[float, tuple[PIDGains, float]], mode: str) -> None:
-    """Write ``{gains: {dt: {...}}}`` (merging with what the file already holds)."""
-    data = yaml.safe_load(path.read_text()) if path.is_file() else None
-    data = data or {}
-    gains = data.get("gains", {})
-    for dt, (g, cost) in sorted(table.items()):
-        gains[float(dt)] = {"kp": round(g.kp, 4), "ki": round(g.ki, 4), "kd": round(g.kd, 4),
-                            "gravity_ff": g.gravity_ff, "mapping": g.mapping,
-                            "accel_ff": g.accel_ff, "i_limit": g.i_limit,
-                            "tuning_cost_m": round(cost, 6)}
-    data["gains"] = dict(sorted(gains.items()))
-    data["mode"] = mode
-    data["note"] = ("Tuned by `cdpr-eval tune` (scipy Nelder-Mead over log gains) on the tuning "
-                    "set of cdpr_ros/evaluation/tuning.py, not on the evaluation trajectories.")
-    path.write_text(yaml.safe_dump(data, sort_keys=False))

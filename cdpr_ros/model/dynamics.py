@@ -16,14 +16,12 @@ one robot is the N = 1 case.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
 
 import numpy as np
 
 from cdpr_ros.model.kinematics import cable_force, jacobian
 from cdpr_ros.model.robot import RobotDescription
 
-IntegrationMode = Literal["paper", "fine"]
 INTEGRATION_MODES: tuple[str, ...] = ("paper", "fine")
 
 
@@ -125,7 +123,7 @@ class Plant:
         self,
         robot: RobotDescription,
         n: int = 1,
-        mode: IntegrationMode = "fine",
+        mode: str = "fine",
         physics_dt: float = 1e-3,
         realism: Realism | None = None,
         seed: int | None = None,

@@ -67,7 +67,8 @@ def _tension_line(jac: np.ndarray, wrench: np.ndarray) -> tuple[np.ndarray, np.n
     return t_p, np.linalg.svd(jt)[2][..., -1, :]
 
 
-def _feasible_interval(t_p: np.ndarray, k: np.ndarray, lo: float, hi: float):
+def _feasible_interval(t_p: np.ndarray, k: np.ndarray, lo: float,
+                       hi: float) -> tuple[np.ndarray, np.ndarray]:
     """The interval of ``s`` keeping ``t_p + s k`` within [lo, hi] (empty when s_lo > s_hi)."""
     safe = np.where(np.abs(k) < 1e-12, 1e-12, k)
     a = (lo - t_p) / safe
@@ -155,3 +156,15 @@ def statically_feasible(robot: RobotDescription, position: np.ndarray) -> np.nda
                            np.broadcast_to(weight, position.shape))
     s_lo, s_hi = _feasible_interval(t_p, k, robot.tension_min, robot.tension_max)
     return s_lo <= s_hi + 1e-12
+
+
+def sample_feasible(robot: RobotDescription, rng: np.random.Generator, k: int,
+                    margin: float = 0.0) -> np.ndarray:
+    """``k`` points (k, 3) drawn uniformly in the workspace, ``margin`` (m) in from its faces,
+    where the mass can be held at rest (rejection sampling over :func:`statically_feasible`)."""
+    ws = robot.workspace
+    out = np.empty((0, 3))
+    while len(out) < k:
+        cand = rng.uniform(ws.low + margin, ws.high - margin, (2 * (k - len(out)) + 4, 3))
+        out = np.concatenate([out, cand[statically_feasible(robot, cand)]])
+    return out[:k]

@@ -52,7 +52,7 @@ class RobotDescription:
     pulley_radius: float = 0.025
     max_speed: float = 2.0
     workspace: Box = field(default_factory=lambda: Box(np.full(3, -1.0), np.full(3, 1.0)))
-    target_bounds: Box | None = None
+    target_bounds: Box | None = None  # None: the workspace (target_box)
     name: str = "cdpr"
     frame_id: str = "world"
 
@@ -74,8 +74,11 @@ class RobotDescription:
             )
         if not self.max_speed > 0:
             raise ValueError(f"max_speed must be positive, got {self.max_speed}")
-        if self.target_bounds is None:
-            object.__setattr__(self, "target_bounds", self.workspace)
+
+    @property
+    def target_box(self) -> Box:
+        """Where the paper's sampling draws targets: ``target_bounds``, else the workspace."""
+        return self.workspace if self.target_bounds is None else self.target_bounds
 
     @property
     def n_cables(self) -> int:
@@ -123,8 +126,8 @@ class RobotDescription:
             "anchors": self.anchors.tolist(),
             "workspace": {"min": self.workspace.low.tolist(), "max": self.workspace.high.tolist()},
             "target_bounds": {
-                "min": self.target_bounds.low.tolist(),
-                "max": self.target_bounds.high.tolist(),
+                "min": self.target_box.low.tolist(),
+                "max": self.target_box.high.tolist(),
             },
         }
 

@@ -8,19 +8,15 @@ from recorded setpoints.
 
 from __future__ import annotations
 
-import math
+import gc
 import os
 import sys
 import threading
 import time
-from collections.abc import Callable
 from typing import Any
 
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.duration import Duration
-from rclpy.exceptions import ParameterException
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.publisher import Publisher
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.validate_full_topic_name import validate_full_topic_name
@@ -29,8 +25,17 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
-from cdpr_ros.bags import BagError, BagReader, absolute_topic, import_message_class
-from cdpr_ros.ros.params import accepted, describe, rejected, topic_names_error
+from cdpr_ros.bags import (
+    BagError,
+    BagReader,
+    PlaybackClock,
+    absolute_topic,
+    import_message_class,
+    parse_remap,
+    plan_playback,
+    playback_window,
+)
+from cdpr_ros.ros.params import Param, ParameterTable, topic_names_error
 from cdpr_ros.ros.runner import run_node
 
 VOLATILE_DEPTH = 1000  # publisher history for volatile topics: bursts aren't dropped locally
@@ -42,52 +47,65 @@ REALTIME_PRIORITY = 10  # SCHED_FIFO priority of the playback thread with realti
 # resent only if the writer still holds it, which a latched depth-1 topic no longer does
 MATCH_GRACE = 0.5
 
+PARAMETERS = ParameterTable(
+    Param("bag", "", "bag folder (metadata.yaml, MCAP or sqlite3, versions 4-9) or a "
+          ".mcap/.db3 file", read_only=True),
+    Param("rate", 1.0, "playback speed factor (may change while playing)", low=0.01,
+          high=1000.0),
+    Param("loop", False, "start over at the end"),
+    Param("start_offset", 0.0, "time after the bag's first message to start at", unit="s",
+          low=0.0, high=1e9, read_only=True),
+    Param("duration", 0.0, "time of the bag to play from start_offset (0: to the end)",
+          unit="s", low=0.0, high=1e9, read_only=True),
+    Param("topics", [], "topics to play (bag names; empty: all)", array="string_array",
+          read_only=True),
+    Param("remap", [], "topic renames, 'from:=to' each", array="string_array", read_only=True),
+    Param("clock", False, "publish rosgraph_msgs/Clock on /clock with the bag time",
+          read_only=True),
+    Param("clock_rate", 100.0, "rate of /clock messages; 0: one before each message",
+          unit="Hz", low=0.0, high=10000.0, read_only=True),
+    Param("start_paused", False, "wait for ~/resume before playing", read_only=True),
+    Param("exit_when_done", True, "exit when playback ends (never while loop is true)",
+          read_only=True),
+    Param("wait_for_subscribers", 0, "start only once every topic with messages has this many "
+          f"subscribers (and {MATCH_GRACE} s more, for their side of the match)", low=0,
+          high=1000, read_only=True),
+    Param("realtime", False, "run the playback thread SCHED_FIFO (priority "
+          f"{REALTIME_PRIORITY}) where the OS allows it (root, CAP_SYS_NICE or an rtprio "
+          "limit): timing within about 1 ms on a loaded machine; it then sleeps without "
+          "busy_wait", read_only=True),
+    Param("busy_wait", 0.001, "time before each message to busy-wait instead of sleeping: no "
+          "wake-up latency on a loaded machine, for up to busy_wait x message rate of one core "
+          "(0: always sleep)", unit="s", low=0.0, high=0.01, read_only=True),
+    Param("ack_timeout", 3.0, "time to wait before exiting for reliable subscribers to "
+          "acknowledge everything: a burst's lost samples are resent only while the player "
+          "lives (Fast DDS acks at its 3 s heartbeat; 0: exit at once)", unit="s", low=0.0,
+          high=60.0, read_only=True),
+)
 
-class PlaybackClock:
-    """Bag time <-> monotonic time, with rate changes and pauses (thread-safe)."""
 
-    def __init__(self, bag_start: int, rate: float, paused: bool,
-                 now: Callable[[], int] = time.monotonic_ns) -> None:
-        self._now = now
-        self._lock = threading.Lock()
-        self.rate = rate
-        self.paused = paused
-        self._bag_anchor = bag_start
-        self._wall_anchor = now()
+def _name_error(name: str) -> str:
+    """rcl's reason a full topic name is invalid, or ''."""
+    try:
+        validate_full_topic_name(name)
+    except Exception as exc:  # NameValidationException / InvalidTopicNameException
+        return " ".join(str(exc).split())
+    return ""
 
-    def bag_now(self) -> int:
-        with self._lock:
-            return self._bag_at(self._now())
 
-    def _bag_at(self, wall: int) -> int:
-        if self.paused:
-            return self._bag_anchor
-        return self._bag_anchor + int((wall - self._wall_anchor) * self.rate)
-
-    def wall_due(self, stamp: int) -> int | None:
-        """Monotonic ns when bag time ``stamp`` is due; None while paused."""
-        with self._lock:
-            if self.paused:
-                return None
-            return self._wall_anchor + int((stamp - self._bag_anchor) / self.rate)
-
-    def restart(self, bag_start: int) -> None:
-        with self._lock:
-            self._bag_anchor, self._wall_anchor = bag_start, self._now()
-
-    def _rebase(self) -> None:
-        wall = self._now()
-        self._bag_anchor, self._wall_anchor = self._bag_at(wall), wall
-
-    def set_rate(self, rate: float) -> None:
-        with self._lock:
-            self._rebase()
-            self.rate = rate
-
-    def set_paused(self, paused: bool) -> None:
-        with self._lock:
-            self._rebase()
-            self.paused = paused
+def validate(changes: dict[str, Any], values: dict[str, Any]) -> str | None:
+    """What the table cannot check: a bag is given, remap rules and topic names are valid
+    (reason named by parameter, or None)."""
+    if "bag" in changes and not changes["bag"]:
+        return "bag: give the bag folder or .mcap/.db3 file to play (-p bag:=PATH)"
+    if "remap" in changes:
+        try:
+            parse_remap(changes["remap"], _name_error)
+        except ValueError as exc:
+            return f"remap: {exc}"
+    if "topics" in changes and (reason := topic_names_error(changes["topics"])):
+        return f"topics: {reason}"
+    return None
 
 
 class BagPlayer(Node):
@@ -95,30 +113,21 @@ class BagPlayer(Node):
 
     def __init__(self) -> None:
         super().__init__("bag_player")
-        self._reject_reason = ""
         self._play_clock: PlaybackClock | None = None
         self._wake = threading.Event()
         self._stop = threading.Event()
         self.error: str | None = None
-        self.add_on_set_parameters_callback(self._on_set_parameters)
-        try:
-            self._declare()
-        except ParameterException as exc:
-            raise ValueError(self._reject_reason or str(exc)) from None
-        gp = self.get_parameter
-        if not gp("bag").value:
-            raise ValueError("bag: give the bag folder or .mcap/.db3 file to play (-p bag:=PATH)")
-        remap = _parse_remap(self._string_array("remap"))
-        only = {absolute_topic(t) for t in self._string_array("topics")}
-        self._loop = bool(gp("loop").value)
-        self._exit_when_done = bool(gp("exit_when_done").value)
-        self._clock_rate = float(gp("clock_rate").value)
-        if gp("clock").value and gp("use_sim_time").value:
+        values = PARAMETERS.declare(self, validate=validate)
+        PARAMETERS.bind(self, validate=validate, apply=self._apply)
+        self._loop = bool(values["loop"])
+        self._exit_when_done = bool(values["exit_when_done"])
+        self._clock_rate = float(values["clock_rate"])
+        if values["clock"] and self.get_parameter("use_sim_time").value:
             raise ValueError("clock:=true publishes /clock; the player itself must not use "
                              "use_sim_time")
-        self._bag = BagReader(gp("bag").value)
+        self._bag = BagReader(values["bag"])
         try:
-            self._setup(only, remap)
+            self._setup(values)
         except BaseException:
             self._bag.close()
             raise
@@ -130,119 +139,49 @@ class BagPlayer(Node):
         self._thread = threading.Thread(target=self._run, name="bag_player", daemon=True)
         self._thread.start()
 
-    # -- parameters ---------------------------------------------------------------------------
-
-    def _declare(self) -> None:
-        ro = dict(read_only=True)
-        self.declare_parameter("bag", "", describe(
-            "bag folder (metadata.yaml, MCAP or sqlite3, versions 4-9) or a .mcap/.db3 file",
-            **ro))
-        self.declare_parameter("rate", 1.0, describe(
-            "playback speed factor (may change while playing)", low=0.01, high=1000.0))
-        self.declare_parameter("loop", False, describe("start over at the end"))
-        self.declare_parameter("start_offset", 0.0, describe(
-            "s after the bag's first message to start at", low=0.0, high=1e9, **ro))
-        self.declare_parameter("duration", 0.0, describe(
-            "s of the bag to play from start_offset (0: to the end)", low=0.0, high=1e9, **ro))
-        self.declare_parameter("topics", Parameter.Type.STRING_ARRAY, describe(
-            "topics to play (bag names; empty: all)", **ro))
-        self.declare_parameter("remap", Parameter.Type.STRING_ARRAY, describe(
-            "topic renames, 'from:=to' each", **ro))
-        self.declare_parameter("clock", False, describe(
-            "publish rosgraph_msgs/Clock on /clock with the bag time", **ro))
-        self.declare_parameter("clock_rate", 100.0, describe(
-            "Hz of /clock messages; 0: one before each message", low=0.0, high=10000.0, **ro))
-        self.declare_parameter("start_paused", False, describe(
-            "wait for ~/resume before playing", **ro))
-        self.declare_parameter("exit_when_done", True, describe(
-            "exit when playback ends (never while loop is true)", **ro))
-        self.declare_parameter("wait_for_subscribers", 0, describe(
-            "start only once every topic with messages has this many subscribers (and "
-            f"{MATCH_GRACE} s more, for their side of the match)",
-            low=0, high=1000, integer=True, **ro))
-        self.declare_parameter("realtime", False, describe(
-            "run the playback thread SCHED_FIFO (priority 10) where the OS allows it (root, "
-            "CAP_SYS_NICE or an rtprio limit): timing within about 1 ms on a loaded machine; "
-            "it then sleeps without busy_wait", **ro))
-        self.declare_parameter("busy_wait", 0.001, describe(
-            "s before each message to busy-wait instead of sleeping: no wake-up latency on a "
-            "loaded machine, for up to busy_wait x message rate of one core (0: always sleep)",
-            low=0.0, high=0.01, **ro))
-        self.declare_parameter("ack_timeout", 3.0, describe(
-            "s to wait before exiting for reliable subscribers to acknowledge everything: a "
-            "burst's lost samples are resent only while the player lives (Fast DDS acks at its "
-            "3 s heartbeat; 0: exit at once)", low=0.0, high=60.0, **ro))
-
-    def _string_array(self, name: str) -> list[str]:
-        param = self.get_parameter_or(name, Parameter(name, Parameter.Type.STRING_ARRAY, []))
-        return list(param.value or [])
-
-    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
-        for param in params:
-            reason = _check(param.name, param.value)
-            if reason:
-                self._reject_reason = f"{param.name}: {reason}"
-                return rejected(self._reject_reason)
-        for param in params:
-            if param.name == "rate" and self._play_clock is not None:
-                self._play_clock.set_rate(float(param.value))
+    def _apply(self, changes: dict[str, Any]) -> None:
+        """Run-time changes (rate, loop), once rclpy has committed them."""
+        for name, value in changes.items():
+            if name == "rate" and self._play_clock is not None:
+                self._play_clock.set_rate(float(value))
                 self._wake.set()
-            elif param.name == "loop":
-                self._loop = bool(param.value)
-        return accepted()
+            elif name == "loop":
+                self._loop = bool(value)
 
-    # -- set-up -------------------------------------------------------------------------------
-
-    def _setup(self, only: set[str], remap: dict[str, str]) -> None:
-        gp = self.get_parameter
+    def _setup(self, values: dict[str, Any]) -> None:
+        """Publishers per the playback plan, the time window and the clock."""
         conns = self._bag.connections
-        bag_topics = {absolute_topic(c.topic) for c in conns}
-        if missing := sorted(only - bag_topics):
-            self.get_logger().warning(f"topics not in the bag: {', '.join(missing)}")
-        if unused := sorted(set(remap) - bag_topics):
-            self.get_logger().warning(f"remap sources not in the bag: {', '.join(unused)}")
-        self._pubs: dict[int, Publisher] = {}  # Connection.id -> publisher
-        by_topic: dict[str, tuple[str, Publisher]] = {}
-        skipped: dict[str, str] = {}
-        for conn in conns:
-            name = absolute_topic(conn.topic)
-            if only and name not in only:
-                continue
-            msg_class = import_message_class(conn.msgtype)
-            if msg_class is None:
-                skipped[name] = conn.msgtype
-                continue
-            out = remap.get(name, name)
-            if out in by_topic:
-                msgtype, pub = by_topic[out]
-                if msgtype != conn.msgtype:
-                    skipped[name] = f"{conn.msgtype}, {out} already plays {msgtype}"
-                    continue
-            else:
-                pub = self.create_publisher(msg_class, out, _playback_qos(conn))
-                by_topic[out] = (conn.msgtype, pub)
-            self._pubs[conn.id] = pub
-        if skipped:
+        plan = plan_playback(conns, {absolute_topic(t) for t in values["topics"]},
+                             parse_remap(values["remap"], _name_error),
+                             lambda msgtype: import_message_class(msgtype) is not None)
+        if plan.missing:
+            self.get_logger().warning(f"topics not in the bag: {', '.join(plan.missing)}")
+        if plan.unused_remaps:
             self.get_logger().warning(
-                f"skipping {len(skipped)} topic(s) whose type this Python cannot publish: "
-                + ", ".join(f"{t} [{m}]" for t, m in sorted(skipped.items())))
-        self.skipped = skipped
+                f"remap sources not in the bag: {', '.join(plan.unused_remaps)}")
+        by_topic = {out: self.create_publisher(import_message_class(msgtype), out,
+                                               _playback_qos(conn))
+                    for out, (msgtype, conn) in plan.outputs.items()}
+        if plan.skipped:
+            self.get_logger().warning(
+                f"skipping {len(plan.skipped)} topic(s) whose type this Python cannot publish: "
+                + ", ".join(f"{t} [{m}]" for t, m in sorted(plan.skipped.items())))
+        # Connection.id -> publisher
+        self._pubs: dict[int, Publisher] = {cid: by_topic[out] for cid, out in plan.routes.items()}
         self._conns = [c for c in conns if c.id in self._pubs]
-        self._bag_pubs = [pub for _, pub in by_topic.values()]
+        self._bag_pubs = list(by_topic.values())
         self._busy_pubs = list({id(self._pubs[c.id]): self._pubs[c.id] for c in self._conns
                                 if c.msgcount}.values())
-        bounds = self._bag.bounds()
-        self._start = (bounds[0] if bounds else 0) + int(gp("start_offset").value * 1e9)
-        duration = gp("duration").value
-        self._stop_at = self._start + int(duration * 1e9) if duration > 0 else None
+        self._start, self._stop_at = playback_window(self._bag.bounds(), values["start_offset"],
+                                                     values["duration"])
         self._clock_pub = self.create_publisher(ClockMsg, "/clock", QoSProfile(
-            depth=1, reliability=ReliabilityPolicy.RELIABLE)) if gp("clock").value else None
-        self._play_clock = PlaybackClock(self._start, float(gp("rate").value),
-                                         bool(gp("start_paused").value))
-        self._wait_subs = int(gp("wait_for_subscribers").value)
-        self._ack_timeout = float(gp("ack_timeout").value)
-        self._spin_ns = int(gp("busy_wait").value * 1e9)
-        self._realtime = bool(gp("realtime").value)
+            depth=1, reliability=ReliabilityPolicy.RELIABLE)) if values["clock"] else None
+        self._play_clock = PlaybackClock(self._start, float(values["rate"]),
+                                         bool(values["start_paused"]))
+        self._wait_subs = int(values["wait_for_subscribers"])
+        self._ack_timeout = float(values["ack_timeout"])
+        self._spin_ns = int(values["busy_wait"] * 1e9)
+        self._realtime = bool(values["realtime"])
         self.get_logger().info(
             f"playing {self._bag.path}: {len(self._conns)} topic(s)"
             f"{' [paused]' if self._play_clock.paused else ''}")
@@ -250,6 +189,11 @@ class BagPlayer(Node):
     # -- playback thread ----------------------------------------------------------------------
 
     def _run(self) -> None:
+        # Freeze the start-up heap (rclpy, numpy, rosbags: ~10^5 objects) out of the garbage
+        # collector: a full collection traversing it stalls this thread by 1-3 ms, which is
+        # what p99 playback timing measured once the package had grown a few modules.
+        gc.collect()
+        gc.freeze()
         if self._realtime:
             self._make_realtime()
         ok = False
@@ -386,36 +330,6 @@ class BagPlayer(Node):
         if self._thread.is_alive() and self._thread is not threading.current_thread():
             self._thread.join(timeout=3.0)
         self._bag.close()
-
-
-def _check(name: str, value: Any) -> str:
-    if name == "rate" and not (math.isfinite(value) and value > 0):
-        return f"must be a positive factor, got {value}"
-    if name in ("start_offset", "duration") and not (math.isfinite(value) and value >= 0):
-        return f"must be >= 0 s, got {value}"
-    if name == "remap" and value is not None:
-        try:
-            _parse_remap(value)
-        except ValueError as exc:
-            return str(exc)
-    if name == "topics" and value is not None:
-        return topic_names_error(value)
-    return ""
-
-
-def _parse_remap(rules: list[str]) -> dict[str, str]:
-    remap: dict[str, str] = {}
-    for rule in rules:
-        src, sep, dst = rule.partition(":=")
-        if not (sep and src.strip() and dst.strip()):
-            raise ValueError(f"remap rule {rule!r} is not 'from:=to'")
-        for name in (src, dst):
-            try:
-                validate_full_topic_name(absolute_topic(name.strip()))
-            except Exception as exc:
-                raise ValueError(f"remap rule {rule!r}: {' '.join(str(exc).split())}") from None
-        remap[absolute_topic(src.strip())] = absolute_topic(dst.strip())
-    return remap
 
 
 def _playback_qos(conn: Connection) -> QoSProfile:

@@ -8,15 +8,12 @@ listed in <output>/metadata.yaml, so a kill -9 loses at most the open split.
 
 from __future__ import annotations
 
-import math
 import sys
 import time
 from datetime import datetime
 from typing import Any
 
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
-from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -29,18 +26,55 @@ from cdpr_ros.bags import (
     BagError,
     BagWriter,
     MessageDefinitions,
+    TopicSelection,
     TopicSpec,
-    absolute_topic,
     compile_regex,
     import_message_class,
-    is_hidden_topic,
     qos_from_profile,
 )
-from cdpr_ros.ros.params import accepted, describe, rejected, topic_names_error
+from cdpr_ros.ros.params import Param, ParameterTable, topic_names_error
 from cdpr_ros.ros.runner import run_node
 
 SUBSCRIPTION_DEPTH = 1000  # keep-last depth of the recording subscriptions
 SPLIT_CHECK_PERIOD = 0.1  # s: how often an idle split is checked against max_bag_duration
+
+PARAMETERS = ParameterTable(
+    Param("output", "", "bag folder to create (refused if it exists); default "
+          "rosbag2_<date-time>", read_only=True),
+    Param("topics", [], "topics to record (relative names are taken from '/')",
+          array="string_array", read_only=True),
+    Param("regex", "", "also record topics whose full name matches this regex (re.fullmatch)",
+          read_only=True),
+    Param("all", False, "record every topic, discovering new ones as they appear (hidden ones "
+          "excluded)", read_only=True),
+    Param("storage", "mcap", "storage plugin", choices=STORAGES, read_only=True),
+    Param("compression", "none", "zstd: compressed MCAP chunks / per-message zstd for sqlite3",
+          choices=COMPRESSIONS, read_only=True),
+    Param("paused", False, "drop incoming messages while true (start paused, or pause/resume "
+          "at run time)"),
+    Param("max_bag_duration", 10.0, "close the split when its first message is this old (0: no "
+          "time splits); a kill -9 loses at most this much", unit="s", low=0.0, high=86400.0),
+    Param("max_bag_size", 0, "message data per split (0: no size splits)", unit="bytes",
+          low=0, high=2**62),
+    Param("discovery_period", 0.1, "time between polls of the ROS graph for new topics and "
+          "publishers", unit="s", low=0.01, high=60.0, read_only=True),
+)
+
+
+def validate(changes: dict[str, Any], values: dict[str, Any]) -> str | None:
+    """What the table cannot check: the regex compiles, topic names are valid, and there is
+    something to record (reason named by parameter, or None)."""
+    if "regex" in changes:
+        try:
+            compile_regex(changes["regex"])
+        except BagError as exc:
+            return f"regex: {exc}"
+    if "topics" in changes and (reason := topic_names_error(changes["topics"])):
+        return f"topics: {reason}"
+    if {"topics", "regex", "all"} & changes.keys() and not (
+            values["topics"] or values["regex"] or values["all"]):
+        return "nothing to record: set topics, regex or all:=true"
+    return None
 
 
 class BagRecorder(Node):
@@ -49,127 +83,47 @@ class BagRecorder(Node):
     def __init__(self) -> None:
         super().__init__("bag_recorder")
         self._writer: BagWriter | None = None
-        self._reject_reason = ""
-        self.add_on_set_parameters_callback(self._on_set_parameters)
-        try:
-            self._declare()
-        except ParameterException as exc:
-            raise ValueError(self._reject_reason or str(exc)) from None
-        gp = self.get_parameter
-        self._topics = {absolute_topic(t) for t in self._string_array("topics")}
-        self._regex = compile_regex(gp("regex").value)
-        self._all = bool(gp("all").value)
-        if not (self._topics or self._regex or self._all):
-            raise ValueError("nothing to record: set topics, regex or all:=true")
-        self._paused = bool(gp("paused").value)
-        output = gp("output").value or datetime.now().strftime("rosbag2_%Y_%m_%d-%H_%M_%S")
+        values = PARAMETERS.declare(self, validate=validate)
+        PARAMETERS.bind(self, validate=validate, apply=self._apply)
+        self._selection = TopicSelection.of(values["topics"], values["regex"], values["all"])
+        self._paused = bool(values["paused"])
+        output = values["output"] or datetime.now().strftime("rosbag2_%Y_%m_%d-%H_%M_%S")
         self._defs = MessageDefinitions()
         self._writer = BagWriter(
-            output, storage=gp("storage").value, compression=gp("compression").value,
-            max_duration_ns=int(gp("max_bag_duration").value * 1e9),
-            max_size=gp("max_bag_size").value,
+            output, storage=values["storage"], compression=values["compression"],
+            max_duration_ns=int(values["max_bag_duration"] * 1e9),
+            max_size=values["max_bag_size"],
             custom_data={"recorder": "cdpr_ros bag_recorder"})
         self._subs: dict[str, Subscription] = {}
         self._skipped: set[str] = set()
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(gp("discovery_period").value, self._discover, clock=steady)
+        self.create_timer(values["discovery_period"], self._discover, clock=steady)
         self.create_timer(SPLIT_CHECK_PERIOD, self._check_split, clock=steady)
         self.create_service(Trigger, "~/pause", self._srv_pause)
         self.create_service(Trigger, "~/resume", self._srv_resume)
         self.create_service(Trigger, "~/split_bagfile", self._srv_split)
-        what = ", ".join(filter(None, [
-            "all topics" if self._all else "",
-            f"regex {self._regex.pattern!r}" if self._regex else "",
-            " ".join(sorted(self._topics))]))
         self.get_logger().info(
-            f"recording {what} into {self._writer.path} ({self._writer.storage}, "
-            f"compression {self._writer.compression}){' [paused]' if self._paused else ''}")
+            f"recording {self._selection.describe()} into {self._writer.path} "
+            f"({self._writer.storage}, compression {self._writer.compression})"
+            f"{' [paused]' if self._paused else ''}")
         self._discover()
 
-    # -- parameters ---------------------------------------------------------------------------
-
-    def _declare(self) -> None:
-        ro = dict(read_only=True)
-        self.declare_parameter("output", "", describe(
-            "bag folder to create (refused if it exists); default rosbag2_<date-time>", **ro))
-        self.declare_parameter("topics", Parameter.Type.STRING_ARRAY, describe(
-            "topics to record (relative names are taken from '/')", **ro))
-        self.declare_parameter("regex", "", describe(
-            "also record topics whose full name matches this regex (re.fullmatch)", **ro))
-        self.declare_parameter("all", False, describe(
-            "record every topic, discovering new ones as they appear (hidden ones excluded)",
-            **ro))
-        self.declare_parameter("storage", "mcap", describe(
-            "storage plugin", constraints="mcap | sqlite3", **ro))
-        self.declare_parameter("compression", "none", describe(
-            "zstd: compressed MCAP chunks / per-message zstd for sqlite3",
-            constraints="none | zstd", **ro))
-        self.declare_parameter("paused", False, describe(
-            "drop incoming messages while true (start paused, or pause/resume at run time)"))
-        self.declare_parameter("max_bag_duration", 10.0, describe(
-            "s; close the split when its first message is this old (0: no time splits). "
-            "A kill -9 loses at most this much", low=0.0, high=86400.0))
-        self.declare_parameter("max_bag_size", 0, describe(
-            "bytes of message data per split (0: no size splits)", low=0, high=2**62,
-            integer=True))
-        self.declare_parameter("discovery_period", 0.1, describe(
-            "s between polls of the ROS graph for new topics and publishers",
-            low=0.01, high=60.0, **ro))
-
-    def _string_array(self, name: str) -> list[str]:
-        param = self.get_parameter_or(name, Parameter(name, Parameter.Type.STRING_ARRAY, []))
-        return list(param.value or [])
-
-    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
-        for param in params:
-            reason = self._check(param.name, param.value)
-            if reason:
-                self._reject_reason = f"{param.name}: {reason}"
-                return rejected(self._reject_reason)
-        for param in params:
-            self._apply(param.name, param.value)
-        return accepted()
-
-    @staticmethod
-    def _check(name: str, value: Any) -> str:
-        if name == "storage" and value not in STORAGES:
-            return f"must be one of {', '.join(STORAGES)}, got {value!r}"
-        if name == "compression" and value not in COMPRESSIONS:
-            return f"must be one of {', '.join(COMPRESSIONS)}, got {value!r}"
-        if name == "max_bag_duration" and not (math.isfinite(value) and value >= 0):
-            return f"must be >= 0 s, got {value}"
-        if name == "max_bag_size" and value < 0:
-            return f"must be >= 0 bytes, got {value}"
-        if name == "regex":
-            try:
-                compile_regex(value)
-            except BagError as exc:
-                return str(exc)
-        if name == "topics" and value is not None:
-            return topic_names_error(value)
-        return ""
-
-    def _apply(self, name: str, value: Any) -> None:
+    def _apply(self, changes: dict[str, Any]) -> None:
+        """Run-time changes, once rclpy has committed them."""
         writer = self._writer
-        if name == "paused":
-            self._paused = bool(value)
-        elif writer is not None and name == "max_bag_duration":
-            writer.max_duration_ns = int(value * 1e9)
-        elif writer is not None and name == "max_bag_size":
-            writer.max_size = int(value)
+        for name, value in changes.items():
+            if name == "paused":
+                self._paused = bool(value)
+            elif writer is not None and name == "max_bag_duration":
+                writer.max_duration_ns = int(value * 1e9)
+            elif writer is not None and name == "max_bag_size":
+                writer.max_size = int(value)
 
     # -- discovery and recording --------------------------------------------------------------
 
-    def _wanted(self, topic: str) -> bool:
-        if topic in self._topics:
-            return True
-        if is_hidden_topic(topic):
-            return False
-        return self._all or bool(self._regex and self._regex.fullmatch(topic))
-
     def _discover(self) -> None:
         for topic, types in self.get_topic_names_and_types():
-            if topic in self._subs or topic in self._skipped or not self._wanted(topic):
+            if topic in self._subs or topic in self._skipped or not self._selection.wants(topic):
                 continue
             if len(types) != 1:
                 self._skip(topic, f"it has {len(types)} types ({', '.join(types)})")

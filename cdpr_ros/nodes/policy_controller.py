@@ -11,25 +11,34 @@ from __future__ import annotations
 
 import threading
 from pathlib import Path
+from typing import Any
 
 from cdpr_ros.control.policy import PolicyController, resolve_policy
-from cdpr_ros.nodes.controller_node import ControllerNode
-from cdpr_ros.rl.manifest import PolicyError, sha256
-from cdpr_ros.ros.params import describe
+from cdpr_ros.nodes.controller_node import PARAMETERS as CONTROLLER_PARAMETERS
+from cdpr_ros.nodes.controller_node import ControllerNode, controller_name_param
+from cdpr_ros.rl.manifest import PolicyError, sha256_mismatch
+from cdpr_ros.ros.params import Param, ParameterTable
 from cdpr_ros.ros.runner import run_node
+
+PARAMETERS = CONTROLLER_PARAMETERS + ParameterTable(
+    controller_name_param("policy", "'policy' = the policy's name"),
+    Param("policy", "trpo",
+          "policy name in the manifest (trpo, ppo, ppo_discrete, ddpg, td3) or a zip path"),
+    Param("policies_dir", "", "folder holding manifest.json ('' = the package's policies/)",
+          read_only=True),
+)
 
 
 class PolicyControllerNode(ControllerNode):
-    def __init__(self) -> None:
-        super().__init__("policy_controller", "policy")
-        self.declare_parameter("policy", "trpo", describe(
-            "policy name in the manifest (trpo, ppo, ppo_discrete, ddpg, td3) or a zip path"))
-        self.declare_parameter("policies_dir", "", describe(
-            "folder holding manifest.json ('' = the package's policies/)", read_only=True))
-        folder = self.get_parameter("policies_dir").value
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("policy_controller", PARAMETERS, **kwargs)
+        folder = self.values["policies_dir"]
         self.policies_dir = Path(folder) if folder else None
-        name = self.get_parameter("policy").value
-        self._policy = PolicyController.from_name(self.robot, name, self.policies_dir)
+        try:
+            self._policy = PolicyController.from_name(self.robot, self.values["policy"],
+                                                      self.policies_dir)
+        except PolicyError as exc:
+            raise ValueError(f"policy: {exc}") from exc
         if self.controller_name == "policy":
             self.controller_name = self._policy.name
         self._loading: threading.Thread | None = None
@@ -41,22 +50,22 @@ class PolicyControllerNode(ControllerNode):
     def controller(self) -> PolicyController:
         return self._policy
 
-    def validate_parameters(self, changes: dict[str, object]) -> str | None:
+    def change_error(self, changes: dict[str, Any], values: dict[str, Any]) -> str | None:
         if "policy" not in changes:
             return None
         try:
             zip_path, entry = resolve_policy(str(changes["policy"]), self.policies_dir)
-            if sha256(zip_path) != entry.get("sha256"):
-                return f"sha256 of {zip_path} does not match the manifest"
+            if (mismatch := sha256_mismatch(zip_path, entry)) is not None:
+                return mismatch
         except PolicyError as exc:
             return str(exc)
         if self._loading is not None and self._loading.is_alive():
             return "a policy is still loading; try again in a moment"
         return None
 
-    def apply_parameters(self, changes: dict[str, object]) -> None:
+    def apply_parameters(self, changes: dict[str, Any]) -> None:
         if "policy" in changes:
-            name = str(changes["policy"])
+            name = str(self.values["policy"])
             self._loading = threading.Thread(target=self._load, args=(name,), daemon=True)
             self._loading.start()
 

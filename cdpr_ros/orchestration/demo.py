@@ -1,19 +1,19 @@
-"""``make demo``: the whole simulated graph as separate processes, one run, one report.
+"""The demo run (``make demo``, ``python -m cdpr_ros.cli.demo``): the whole simulated graph as
+separate processes, one run, one report.
 
 Starts sim_node, pid_controller, policy_controller, trajectory_publisher and command_arbiter
 (installed executables, ``config/demo.yaml``), then drives segments through ROS parameters:
 PID on the circle, a runtime swap to the RL policy on the circle, then PID on a spiral.
 A bag_recorder, started first and stopped last, records the run into ``<out>/bag`` (MCAP).
 Prints a per-segment table and writes ``<out>/summary.json`` and ``<out>/tracking.png``.
-Ctrl-C (or SIGTERM) stops every node; nothing is left running.
+A KeyboardInterrupt (Ctrl-C; the CLI turns SIGTERM into one) stops every node; nothing is
+left running.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import shutil
-import signal
 import sys
 import time
 from dataclasses import dataclass
@@ -24,6 +24,7 @@ import numpy as np
 
 from cdpr_ros.orchestration.graph import Graph, GraphClient, NodeProcess, wait_until
 from cdpr_ros.paths import config_dir
+from cdpr_ros.plotting import pyplot
 from cdpr_ros.reference.trajectories import DEFAULT_PERIODS, make_timed
 
 
@@ -117,11 +118,7 @@ def fresh_bag_path(out: Path) -> Path:
 
 
 def plot(path: Path, rows: list[dict]) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     fig, axes = plt.subplots(2, len(rows), figsize=(4.2 * len(rows), 7.5), squeeze=False)
     for i, row in enumerate(rows):
         data = row["_plot"]
@@ -147,21 +144,23 @@ def plot(path: Path, rows: list[dict]) -> None:
     plt.close(fig)
 
 
-def run(args: argparse.Namespace) -> int:
+def run(out: Path, policy: str = "ppo_track", duration: float = 60.0,
+        rate: float = 10.0) -> int:
+    """One demo run into ``out``: about ``duration`` s of segments (``policy`` for the swap,
+    controllers at ``rate`` Hz); prints the report and returns 0."""
     from cdpr_msgs.msg import CableForces, EndEffectorState, TrajectorySetpoint
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
     from cdpr_ros.ros.conversions import stamp_to_ns, xyz
 
-    out = Path(args.out)
+    out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     bag = fresh_bag_path(out)
     params = config_dir() / "demo.yaml"
-    segments = default_segments(args.policy, args.duration)
+    segments = default_segments(policy, duration)
     deep = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE)
-    rate = args.rate
-    print(f"cdpr_ros demo: {len(segments)} segments, about {args.duration:.0f} s; logs in {out}")
+    print(f"cdpr_ros demo: {len(segments)} segments, about {duration:.0f} s; logs in {out}")
     with GraphClient("cdpr_demo") as client, Graph() as graph:
         states_raw = client.collect(EndEffectorState, "cdpr/state", deep)
         commands = client.collect(CableForces, "cdpr/cable_forces", deep)
@@ -171,20 +170,26 @@ def run(args: argparse.Namespace) -> int:
         # first in, last out: Graph stops in reverse order (SIGINT first), so the recorder
         # closes its bag once every other node has stopped
         recorder = graph.add(NodeProcess("bag_recorder", log_dir=out / "logs", params={
-            "topics": recorded_topics(args.policy), "output": str(bag), "storage": "mcap"}))
+            "topics": recorded_topics(policy), "output": str(bag), "storage": "mcap"}))
         graph.add(NodeProcess("sim_node", **common))
         graph.add(NodeProcess("pid_controller", params={"control_rate": rate}, **common))
-        graph.add(NodeProcess("policy_controller", node_name=args.policy,
-                              params={"policy": args.policy, "controller_name": args.policy,
-                                      "output_topic": f"cdpr/{args.policy}/cable_forces",
+        graph.add(NodeProcess("policy_controller", node_name=policy,
+                              params={"policy": policy, "controller_name": policy,
+                                      "output_topic": f"cdpr/{policy}/cable_forces",
                                       "control_rate": rate}, **common))
         graph.add(NodeProcess("trajectory_publisher", **common))
         graph.add(NodeProcess("command_arbiter",
-                              params={"controllers": ["pid", args.policy]}, **common))
+                              params={"controllers": ["pid", policy]}, **common))
         wait_until(lambda: len(commands) > 5 and len(states_raw) > 5, 60, "the graph to come up",
                    graph)
+        # Setpoints are latched with depth 1: a controller whose subscription is matched only
+        # after a segment has started gets its newest setpoint then and holds until that
+        # moment (seen once: PID held still for 2.3 s of the circle). Start once the graph
+        # shows every reader of cdpr/setpoint: the two controllers, the recorder, this client.
+        wait_until(lambda: client.node.count_subscribers("/cdpr/setpoint") >= 4, 30,
+                   "the controllers to subscribe to cdpr/setpoint", graph)
         print("graph up: sim_node, pid_controller, policy_controller "
-              f"({args.policy}), trajectory_publisher, command_arbiter; recording {bag}")
+              f"({policy}), trajectory_publisher, command_arbiter; recording {bag}")
         starts: list[int] = []
         ends: list[float] = []
         settle = 2.0
@@ -252,30 +257,3 @@ def run(args: argparse.Namespace) -> int:
     if recorded:
         print(f"bag: {bag}  (.venv/bin/cdpr-bag info {bag})")
     return 0
-
-
-def _interrupt(signum: int, frame: object) -> None:
-    raise KeyboardInterrupt
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="cdpr-demo", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--duration", type=float, default=60.0, help="about this long, s")
-    parser.add_argument("--policy", default="ppo_track", help="policy for the swap segment")
-    parser.add_argument("--rate", type=float, default=10.0, help="control rate, Hz")
-    parser.add_argument("--out", default="runs/latest", help="output folder")
-    args = parser.parse_args(argv)
-    signal.signal(signal.SIGTERM, _interrupt)
-    try:
-        return run(args)
-    except KeyboardInterrupt:
-        print("\ninterrupted: all nodes stopped", file=sys.stderr)
-        return 130
-    except (RuntimeError, TimeoutError, FileNotFoundError) as exc:
-        print(f"demo failed: {exc}", file=sys.stderr)
-        return 1
-
-
-if __name__ == "__main__":
-    sys.exit(main())

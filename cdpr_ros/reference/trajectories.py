@@ -13,8 +13,11 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
-TRAJECTORIES = ("circle", "spiral1", "spiral2", "point", "hold")
+# The paper's three evaluation trajectories, in its order (tables, metrics, CLI defaults).
+PAPER_TRAJECTORIES: tuple[str, ...] = ("circle", "spiral1", "spiral2")
+TRAJECTORIES: tuple[str, ...] = (*PAPER_TRAJECTORIES, "point", "hold")
 DEFAULT_CENTRE = (0.0, 0.0, 1.0)
 TWO_PI = 2.0 * np.pi
 
@@ -48,7 +51,7 @@ class Shape:
     xy: Callable[[np.ndarray, np.ndarray], np.ndarray]
     centre: tuple[float, float, float] = DEFAULT_CENTRE
 
-    def position(self, u: np.ndarray) -> np.ndarray:
+    def position(self, u: ArrayLike) -> np.ndarray:
         """Points at path parameters ``u`` in [0, segments]: (...,) -> (..., 3)."""
         u = np.clip(np.asarray(u, dtype=np.float64), 0.0, self.segments)
         seg = np.minimum(np.floor(u), self.segments - 1)
@@ -59,7 +62,7 @@ class Shape:
         z = np.full(xy.shape[:-1] + (1,), self.centre[2])
         return np.concatenate([xy + np.asarray(self.centre[:2]), z], axis=-1)
 
-    def derivatives(self, u: np.ndarray, h: float = 1e-4) -> tuple[np.ndarray, np.ndarray]:
+    def derivatives(self, u: ArrayLike, h: float = 1e-4) -> tuple[np.ndarray, np.ndarray]:
         """dP/du and d2P/du2 by central differences inside the segment of ``u``."""
         u = np.clip(np.asarray(u, dtype=np.float64), 0.0, self.segments)
         seg = np.minimum(np.floor(u), self.segments - 1)

@@ -11,7 +11,12 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvObs, VecEnvStepReturn
+from stable_baselines3.common.vec_env.base_vec_env import (
+    VecEnv,
+    VecEnvIndices,
+    VecEnvObs,
+    VecEnvStepReturn,
+)
 
 from cdpr_ros.model.robot import RobotDescription, load_robot
 from cdpr_ros.rl.task import CDPRTask, TaskConfig
@@ -31,7 +36,7 @@ def make_spaces(task: CDPRTask) -> tuple[gym.spaces.Box, gym.spaces.Space]:
     return obs_space, action_space
 
 
-class CDPREnv(gym.Env):
+class CDPREnv(gym.Env[np.ndarray, np.ndarray]):
     """One robot reaching random targets (the paper's ``CDPR4_env``, with its flaws fixable).
 
     ``reset(options=...)`` accepts ``position``, ``velocity`` and ``target`` to place the robot.
@@ -58,7 +63,8 @@ class CDPREnv(gym.Env):
     def config(self) -> TaskConfig:
         return self.task.config
 
-    def reset(self, *, seed: int | None = None, options: dict | None = None):
+    def reset(self, *, seed: int | None = None,
+              options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
         if seed is not None:
             self.task.rng = np.random.default_rng(seed)
@@ -75,7 +81,7 @@ class CDPREnv(gym.Env):
             )
         return self.task.observation()[0], {}
 
-    def step(self, action):
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         tensions = self.task.action_to_tensions(np.asarray(action)[None])
         obs, reward, terminated, truncated, reached, out = self.task.step_tensions(tensions)
         info = {"reached": bool(reached[0]), "out_of_bounds": bool(out[0]),
@@ -90,20 +96,22 @@ class _InProcessVecEnv(VecEnv):
     def close(self) -> None:
         pass
 
-    def get_attr(self, attr_name: str, indices=None) -> list[Any]:
+    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
         return [getattr(self, attr_name) for _ in self._get_indices(indices)]
 
-    def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
+    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
         setattr(self, attr_name, value)
 
-    def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs):
+    def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None,
+                   **method_kwargs: Any) -> list[Any]:
         return [getattr(self, method_name)(*method_args, **method_kwargs)
                 for _ in self._get_indices(indices)]
 
-    def env_is_wrapped(self, wrapper_class, indices=None) -> list[bool]:
+    def env_is_wrapped(self, wrapper_class: type[gym.Wrapper],
+                       indices: VecEnvIndices = None) -> list[bool]:
         return [False for _ in self._get_indices(indices)]
 
-    def get_images(self):
+    def get_images(self) -> Sequence[np.ndarray | None]:
         return [None for _ in range(self.num_envs)]
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import hashlib
 import json
 import subprocess
+from collections.abc import Mapping
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -26,6 +27,17 @@ def sha256(path: Path) -> str:
         for block in iter(lambda: fh.read(1 << 20), b""):
             digest.update(block)
     return digest.hexdigest()
+
+
+def sha256_mismatch(path: Path, entry: Mapping[str, Any]) -> str | None:
+    """Why ``path`` is not the file the manifest ``entry`` describes (missing, or another
+    sha256), or None when it is."""
+    if not path.is_file():
+        return f"file {path} is missing"
+    digest = sha256(path)
+    if digest != entry.get("sha256"):
+        return f"sha256 of {path} is {digest}, the manifest says {entry.get('sha256')}"
+    return None
 
 
 def code_version() -> str:

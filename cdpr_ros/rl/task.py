@@ -11,13 +11,14 @@ authors' code.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
 from cdpr_ros.model.dynamics import INTEGRATION_MODES, Plant, Realism
-from cdpr_ros.model.kinematics import statically_feasible
+from cdpr_ros.model.kinematics import sample_feasible
 from cdpr_ros.model.robot import RobotDescription
+from cdpr_ros.reference.waypoints import within_tolerance
 
 ActionType = Literal["continuous", "discrete"]
 TargetSampling = Literal["reachable", "paper"]
@@ -104,7 +105,7 @@ class TaskConfig:
         if not self.initial_speed >= 0:
             raise ValueError("initial_speed must be >= 0")
 
-    def with_options(self, **changes: object) -> TaskConfig:
+    def with_options(self, **changes: Any) -> TaskConfig:
         return replace(self, **changes)
 
     @property
@@ -167,7 +168,7 @@ class CDPRTask:
 
     # ----------------------------------------------------------------- spaces
     def _obs_bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        ws, tb, vmax = self.robot.workspace, self.robot.target_bounds, self.robot.max_speed
+        ws, tb, vmax = self.robot.workspace, self.robot.target_box, self.robot.max_speed
         t_low, t_high = tb.low, tb.high
         if self.config.target_error_gain is not None:
             k = self.config.target_error_gain
@@ -187,15 +188,11 @@ class CDPRTask:
 
     # ------------------------------------------------------------- sampling
     def _sample_points(self, k: int) -> np.ndarray:
-        ws = self.robot.workspace
+        """Inside the bounds and holdable at rest, or the paper's uniform target box."""
         if self.config.target_sampling == "paper":
-            tb = self.robot.target_bounds
+            tb = self.robot.target_box
             return self.rng.uniform(tb.low, tb.high, (k, 3))
-        out = np.empty((0, 3))
-        while len(out) < k:  # rejection: inside the bounds and holdable at rest
-            cand = self.rng.uniform(ws.low, ws.high, (2 * (k - len(out)) + 4, 3))
-            out = np.concatenate([out, cand[statically_feasible(self.robot, cand)]])
-        return out[:k]
+        return sample_feasible(self.robot, self.rng, k)
 
     def reset(self, mask: np.ndarray | None = None) -> np.ndarray:
         """Start new episodes (all, or where ``mask``) from :meth:`_draw_episodes`."""
@@ -248,6 +245,29 @@ class CDPRTask:
             np.asarray(tv, dtype=np.float64), (self.n, 3))[idx]
 
     # ---------------------------------------------------------------- steps
+    def _advance(self, tensions: np.ndarray,
+                 latency: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """One control period of the plant: the tensions it held before for ``latency`` s,
+        then ``tensions``. Returns the positions reached (N, 3) and where they are out of the
+        bounds. There the step is undone, as in the paper's env: position, velocity and the
+        applied tensions are put back as they were, so that ``plant.applied`` stays the
+        tensions that brought the robot where it is (what the waypoint protocol counts as
+        saturated, what the env reports in ``info["tensions"]``, what latency holds first)."""
+        plant = self.plant
+        old_p, old_v, old_applied = (plant.position.copy(), plant.velocity.copy(),
+                                     plant.applied.copy())
+        if latency > 0.0:
+            plant.step(plant.applied.copy(), latency)
+        plant.step(tensions, self.config.dt - latency)
+        position = plant.position
+        out = ~self.robot.workspace.contains(position)
+        if np.any(out):
+            undo = out[:, None]
+            plant.position = np.where(undo, old_p, position)
+            plant.velocity = np.where(undo, old_v, plant.velocity)
+            plant.applied = np.where(undo, old_applied, plant.applied)
+        return position, out
+
     def observation(self) -> np.ndarray:
         p, v = self.plant.observe()
         return build_observation(self.robot, self.config, p, v, self.target,
@@ -259,20 +279,12 @@ class CDPRTask:
         cfg = self.config
         truncated = self.steps >= cfg.max_steps
         d_before = np.linalg.norm(self.plant.position - self.target, axis=1)
-        old_p, old_v, old_applied = (self.plant.position.copy(), self.plant.velocity.copy(),
-                                     self.plant.applied.copy())
-        self.plant.step(tensions, cfg.dt)
+        new_p, out = self._advance(tensions)
         self.steps += 1
-        new_p = self.plant.position
-        out = ~self.robot.workspace.contains(new_p)
         d_after = np.linalg.norm(new_p - self.target, axis=1)
         reward = 50.0 * (d_before - d_after) / self.diagonal + 5.0 * (1.0 - d_after / self.diagonal)
         reward = np.where(out, reward - cfg.out_of_bounds_penalty, reward - 5.0)
-        if np.any(out):  # the paper's env keeps the old state on a step out of bounds
-            self.plant.position[out] = old_p[out]
-            self.plant.velocity[out] = old_v[out]
-            self.plant.applied[out] = old_applied[out]
-        reached = ~out & np.all(np.abs(self.plant.position - self.target) <= cfg.tolerance, axis=1)
+        reached = ~out & within_tolerance(self.plant.position, self.target, cfg.tolerance)
         bonus = cfg.success_reward * (
             1.0 - cfg.precision_bonus * d_after / (np.sqrt(3.0) * cfg.tolerance))
         reward = reward + np.where(reached, bonus, 0.0)

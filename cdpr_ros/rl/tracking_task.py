@@ -12,15 +12,15 @@ velocity at the current control instant (12-D); the reward is
 instant, which is what timed tracking scores
 (:func:`cdpr_ros.evaluation.protocols.run_timed`). With ``max_latency`` each new command
 starts a random fraction of the period late (the previous one holds until then). Leaving the
-bounds terminates the episode with ``out_of_bounds_penalty``; episodes are truncated after
-``max_steps`` steps.
+bounds terminates the episode with ``out_of_bounds_penalty`` and undoes the step, as in the
+reaching task; episodes are truncated after ``max_steps`` steps.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from cdpr_ros.model.kinematics import statically_feasible
+from cdpr_ros.model.kinematics import sample_feasible
 from cdpr_ros.model.robot import RobotDescription
 from cdpr_ros.rl.task import CDPRTask, TaskConfig
 
@@ -46,19 +46,10 @@ class RandomReferences:
         self.jump = np.zeros((n, 3))
         self.jump_time = np.zeros(n)
 
-    def _feasible(self, rng: np.random.Generator, k: int) -> np.ndarray:
-        ws = self.robot.workspace
-        out = np.empty((0, 3))
-        while len(out) < k:
-            size = (2 * (k - len(out)) + 4, 3)
-            cand = rng.uniform(ws.low + MARGIN_M, ws.high - MARGIN_M, size)
-            out = np.concatenate([out, cand[statically_feasible(self.robot, cand)]])
-        return out[:k]
-
     def draw(self, rng: np.random.Generator, idx: np.ndarray) -> None:
         k = len(idx)
         ws = self.robot.workspace
-        centre = self._feasible(rng, k)
+        centre = sample_feasible(self.robot, rng, k, MARGIN_M)
         room = np.minimum(np.minimum(centre - ws.low, ws.high - centre) - MARGIN_M,
                           MAX_AMPLITUDE_M)  # (k, 3): sum of amplitudes per axis stays inside
         share = rng.uniform(0.0, 1.0, (k, N_TERMS, 3))
@@ -67,7 +58,7 @@ class RandomReferences:
         kind = rng.uniform(size=k)
         jumps = kind >= 1.0 - JUMP_SHARE
         amp[(kind < HOLD_SHARE) | jumps] = 0.0
-        goal = self._feasible(rng, k)
+        goal = sample_feasible(self.robot, rng, k, MARGIN_M)
         step = goal - centre
         step *= np.minimum(1.0, JUMP_M / np.maximum(np.linalg.norm(step, axis=1), 1e-12))[:, None]
         self.jump[idx] = np.where(jumps[:, None], step, 0.0)
@@ -113,21 +104,15 @@ class TrackingTask(CDPRTask):
     def step_tensions(self, tensions: np.ndarray) -> tuple[np.ndarray, ...]:
         cfg = self.config
         truncated = self.steps >= cfg.max_steps - 1
-        old_p, old_v = self.plant.position.copy(), self.plant.velocity.copy()
+        # the previous command still acts for a while (training only)
         latency = self.rng.uniform(0.0, cfg.max_latency) if cfg.max_latency else 0.0
-        if latency > 0.0:  # the previous command still acts for a while (training only)
-            self.plant.step(self.plant.applied.copy(), latency)
-        self.plant.step(tensions, cfg.dt - latency)
+        position, out = self._advance(tensions, latency)
         self.steps += 1
         self.time += cfg.dt
         self.target, self.target_velocity = self.references.sample(self.time)
-        out = ~self.robot.workspace.contains(self.plant.position)
-        error = np.linalg.norm(self.plant.position - self.target, axis=1)
+        error = np.linalg.norm(position - self.target, axis=1)
         reward = -np.log1p(error / cfg.track_error_scale)
         reward = np.where(out, reward - cfg.out_of_bounds_penalty, reward)
-        if np.any(out):  # as in the reaching task: keep the last state inside the bounds
-            self.plant.position[out] = old_p[out]
-            self.plant.velocity[out] = old_v[out]
         reached = np.zeros(self.n, dtype=bool)
         return self.observation(), reward, out, truncated & ~out, reached, out
 

@@ -7,18 +7,23 @@ import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import yaml
 
-from cdpr_ros.model.robot import load_robot
+from cdpr_ros.model.robot import RobotDescription, load_robot
+from cdpr_ros.plotting import pyplot
+from cdpr_ros.rl.algorithms import ACTION_NOISE_ALGORITHMS, ALGORITHMS, algorithm_class
 from cdpr_ros.rl.env import CDPRVecEnv, MultiRateVecEnv
 from cdpr_ros.rl.manifest import register_policy
 from cdpr_ros.rl.schedules import cosine_warmup
 from cdpr_ros.rl.task import TaskConfig
 
-ALGOS = ("trpo", "ppo", "ppo_discrete", "td3", "ddpg")
+if TYPE_CHECKING:
+    from stable_baselines3.common.base_class import BaseAlgorithm
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.vec_env import VecEnv
 
 
 @dataclass
@@ -43,12 +48,13 @@ class TrainSpec:
     train_dts: list[float] | None = None
 
     def __post_init__(self) -> None:
-        if self.algo not in ALGOS:
-            raise ValueError(f"unknown algorithm {self.algo!r}; expected one of {ALGOS}")
+        if self.algo not in ALGORITHMS:
+            raise ValueError(f"unknown algorithm {self.algo!r}; expected one of {ALGORITHMS}")
         if not self.reward_scale > 0:
             raise ValueError("reward_scale must be positive")
-        if self.action_noise is not None and self.algo not in ("td3", "ddpg"):
-            raise ValueError("action_noise applies to td3 and ddpg only")
+        if self.action_noise is not None and self.algo not in ACTION_NOISE_ALGORITHMS:
+            raise ValueError(f"action_noise applies to {' and '.join(ACTION_NOISE_ALGORITHMS)} "
+                             "only")
 
     @classmethod
     def from_yaml(cls, path: str | Path) -> TrainSpec:
@@ -67,20 +73,19 @@ def _policy_kwargs(raw: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def make_model(spec: TrainSpec, env: Any, lr0: float, device: str = "cpu"):
+def make_model(spec: TrainSpec, env: VecEnv, lr0: float, device: str = "cpu") -> BaseAlgorithm:
     """Build the SB3 model of ``spec`` on ``env`` with the cosine-with-warm-up schedule."""
-    from sb3_contrib import TRPO
-    from stable_baselines3 import DDPG, PPO, TD3
-
-    classes = {"trpo": TRPO, "ppo": PPO, "ppo_discrete": PPO, "td3": TD3, "ddpg": DDPG}
     extra: dict[str, Any] = {}
     if spec.action_noise is not None:
+        from gymnasium.spaces import Box
         from stable_baselines3.common.noise import NormalActionNoise
 
+        if not isinstance(env.action_space, Box):
+            raise ValueError("action_noise needs continuous actions")
         n = env.action_space.shape[0]
         extra["action_noise"] = NormalActionNoise(
             np.zeros(n), np.full(n, float(spec.action_noise["sigma"])))
-    return classes[spec.algo](
+    return algorithm_class(spec.algo)(
         "MlpPolicy",
         env,
         learning_rate=cosine_warmup(lr0),
@@ -103,13 +108,16 @@ def _task_config(spec: TrainSpec, extra: dict[str, Any] | None = None) -> TaskCo
     return TaskConfig(**options)
 
 
-def _make_env(spec: TrainSpec, robot: Any, config: TaskConfig, seed: int, monitor: Path) -> Any:
+def _make_env(spec: TrainSpec, robot: RobotDescription, config: TaskConfig, seed: int,
+              monitor: Path) -> VecEnv:
     """The batched training env of ``spec`` (one rate, or ``train_dts``), monitored, with
     rewards multiplied by ``reward_scale`` above the monitor (which logs raw rewards)."""
     from stable_baselines3.common.vec_env import VecEnvWrapper, VecMonitor
+    from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
 
+    venv: VecEnv
     if spec.train_dts:
-        venv: Any = MultiRateVecEnv(spec.n_envs, spec.train_dts, robot, config, seed=seed)
+        venv = MultiRateVecEnv(spec.n_envs, spec.train_dts, robot, config, seed=seed)
     else:
         venv = CDPRVecEnv(spec.n_envs, robot, config, seed=seed)
     env = VecMonitor(venv, filename=str(monitor))
@@ -118,17 +126,17 @@ def _make_env(spec: TrainSpec, robot: Any, config: TaskConfig, seed: int, monito
         return env
 
     class ScaleReward(VecEnvWrapper):
-        def reset(self):
+        def reset(self) -> VecEnvObs:
             return self.venv.reset()
 
-        def step_wait(self):
+        def step_wait(self) -> VecEnvStepReturn:
             obs, reward, done, infos = self.venv.step_wait()
             return obs, reward * np.float32(scale), done, infos
 
     return ScaleReward(env)  # for off-policy critics: +10000 makes raw Q-values of order 1e4
 
 
-def _wall_time_callback(limit_s: float | None):
+def _wall_time_callback(limit_s: float | None) -> BaseCallback:
     from stable_baselines3.common.callbacks import BaseCallback
 
     class WallTime(BaseCallback):
@@ -141,7 +149,7 @@ def _wall_time_callback(limit_s: float | None):
     return WallTime()
 
 
-def _tolerance_callback(curriculum: dict[str, float] | None, steps: int):
+def _tolerance_callback(curriculum: dict[str, float] | None, steps: int) -> BaseCallback:
     """Shrink the success tolerance geometrically from ``start`` to ``end`` (m) over the
     first ``fraction`` of the stage's steps, so the +10000 of a reached target is found early
     and then asked for at full precision. Driven by steps only, so a run is reproducible from
@@ -167,7 +175,7 @@ def _tolerance_callback(curriculum: dict[str, float] | None, steps: int):
     return Tolerance()
 
 
-def _learn(model, steps: int, limit_s: float | None, progress: bool,
+def _learn(model: BaseAlgorithm, steps: int, limit_s: float | None, progress: bool,
            curriculum: dict[str, float] | None = None) -> tuple[int, float]:
     from stable_baselines3.common.callbacks import CallbackList
 
@@ -181,12 +189,8 @@ def _learn(model, steps: int, limit_s: float | None, progress: bool,
 
 def plot_training_curves(monitor_csvs: list[Path], out_png: Path, title: str) -> None:
     """Mean episode length and reward vs steps (the paper's Fig. 1) from VecMonitor CSVs."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    rewards, lengths = [], []
+    rewards: list[float] = []
+    lengths: list[int] = []
     for path in monitor_csvs:
         with path.open() as fh:
             fh.readline()  # JSON header line
@@ -198,6 +202,7 @@ def plot_training_curves(monitor_csvs: list[Path], out_png: Path, title: str) ->
     steps = np.cumsum(lengths)
     window = max(1, len(rewards) // 200)
     kernel = np.ones(window) / window
+    plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.5))
     for ax, values, label in ((axes[0], lengths, "mean episode length"),
                               (axes[1], rewards, "mean episode reward")):

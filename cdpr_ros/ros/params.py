@@ -124,7 +124,8 @@ class Param:
     def check(self, value: Any) -> str | None:
         """Reason ``value`` is not allowed beyond what the descriptor enforces, or None."""
         if self.choices and value not in self.choices:
-            return f"{self.name} must be one of {', '.join(self.choices)}, got {value!r}"
+            return (f"unknown {self.name} {value!r}: {self.name} must be one of "
+                    f"{', '.join(self.choices)}")
         return None
 
 
@@ -218,6 +219,17 @@ class ParameterTable:
             else:
                 limits = ""
             ro = " (read-only)" if p.read_only else ""
-            rows.append(f"| `{p.name}` | `{p.default!r}` | {p.unit} | {limits} | "
+            rows.append(f"| `{p.name}` | `{_yaml_value(p.default)}` | {p.unit} | {limits} | "
                         f"{p.description}{ro} |")
         return "\n".join(rows)
+
+
+def _yaml_value(value: ParamValue) -> str:
+    """A default as it is written in a params file or after ``-p name:=``."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, list):
+        return "[" + ", ".join(_yaml_value(v) for v in value) + "]"
+    if isinstance(value, str):
+        return value if value else "''"
+    return repr(value)

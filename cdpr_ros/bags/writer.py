@@ -1,0 +1,223 @@
+"""Writing rosbag2 v9 bags as rolling splits, each closed split complete and listed."""
+
+from __future__ import annotations
+
+import os
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+from rosbags.interfaces import Qos
+from rosbags.rosbag2 import Writer
+from rosbags.rosbag2.enums import CompressionFormat, CompressionMode, StoragePlugin
+
+from cdpr_ros.bags.errors import BagError, oneline
+from cdpr_ros.bags.metadata import ACTIVE_DIR, time_span, write_metadata
+
+STORAGES = ("mcap", "sqlite3")
+COMPRESSIONS = ("none", "zstd")
+
+
+@dataclass(frozen=True)
+class TopicSpec:
+    """One recorded topic: its type, full definition and hash, and the offered QoS."""
+
+    topic: str
+    msgtype: str
+    msgdef: str
+    rihs01: str
+    qos: tuple[Qos, ...] = ()
+
+
+class BagWriter:
+    """A rosbag2 v9 bag folder written as rolling splits, like `ros2 bag record`'s.
+
+    Split k is written by a rosbags Writer under ``<path>/.active/<name>_<k>/``; when it is
+    closed (max_duration, max_size, `split()` or `close()`), its file moves to
+    ``<path>/<name>_<k>.mcap`` (or .db3) and ``<path>/metadata.yaml`` is rewritten (atomically)
+    to list every closed split. So at any moment the folder is a complete, readable bag of all
+    closed splits; a kill -9 loses only the split being written (rosbags writes the MCAP index,
+    the sqlite3 commit and the metadata only on close).
+    """
+
+    def __init__(self, path: str | Path, *, storage: str = "mcap", compression: str = "none",
+                 max_duration_ns: int = 0, max_size: int = 0,
+                 custom_data: dict[str, str] | None = None) -> None:
+        if storage not in STORAGES:
+            raise BagError(f"storage must be one of {', '.join(STORAGES)}, got {storage!r}")
+        if compression not in COMPRESSIONS:
+            raise BagError(f"compression must be one of {', '.join(COMPRESSIONS)}, "
+                           f"got {compression!r}")
+        self.path = Path(path)
+        if self.path.exists() or self.path.is_symlink():
+            raise BagError(f"{self.path} exists already; refusing to overwrite a bag")
+        self.storage = storage
+        self.compression = compression
+        self.max_duration_ns = max(0, int(max_duration_ns))
+        self.max_size = max(0, int(max_size))
+        self.custom_data = dict(custom_data or {})
+        self.topics: dict[str, TopicSpec] = {}
+        self.closed_files: list[Path] = []
+        self.message_count = 0
+        self._meta: dict[str, Any] | None = None
+        self._index = 0
+        self._writer: Writer | None = None
+        self._conns: dict[str, Any] = {}
+        self._split_first: int | None = None
+        self._split_count = 0
+        self._split_bytes = 0
+        try:
+            self.path.mkdir(parents=True)
+        except OSError as exc:
+            raise BagError(f"cannot create {self.path}: {oneline(exc)}") from None
+        self._open_split()
+
+    @property
+    def name(self) -> str:
+        return self.path.name
+
+    @property
+    def split_index(self) -> int:
+        return self._index
+
+    def add_topic(self, spec: TopicSpec) -> None:
+        """Record ``spec.topic`` from now on (in this split and every later one)."""
+        if spec.topic in self.topics:
+            raise BagError(f"topic {spec.topic} is already recorded")
+        self.topics[spec.topic] = spec
+        self._add_connection(spec)
+
+    def write(self, topic: str, stamp: int, data: bytes) -> Path | None:
+        """Store one serialized message; returns the split file it closed, if any."""
+        closed = self.split() if self.split_due(stamp) else None
+        assert self._writer is not None
+        try:
+            self._writer.write(self._conns[topic], stamp, data)
+        except KeyError:
+            raise BagError(f"topic {topic} was not added to the bag") from None
+        except Exception as exc:
+            raise BagError(f"cannot write to {self.path}: {oneline(exc)}") from None
+        self.message_count += 1
+        self._split_count += 1
+        self._split_bytes += len(data)
+        if self._split_first is None:
+            self._split_first = stamp
+        if self.max_size and self._split_bytes >= self.max_size:
+            closed = self.split()
+        return closed
+
+    def split_due(self, now_ns: int) -> bool:
+        """The open split holds messages and its first one is max_duration old."""
+        return bool(self.max_duration_ns and self._split_count and self._split_first is not None
+                    and now_ns - self._split_first >= self.max_duration_ns)
+
+    def split(self) -> Path:
+        """Close the open split (complete file, listed in metadata.yaml) and open the next."""
+        closed = self._close_split()
+        self._index += 1
+        self._open_split()
+        return closed
+
+    def close(self) -> None:
+        """Close the open split; an empty trailing split is dropped unless it is the only one."""
+        if self._writer is None:
+            return
+        if self._split_count == 0 and self.closed_files:
+            writer, self._writer = self._writer, None
+            writer.abort()
+            shutil.rmtree(writer.path, ignore_errors=True)
+        else:
+            self._close_split()
+        self._remove_active_dir()
+
+    # ----------------------------------------------------------------------------------------
+
+    def _active_path(self) -> Path:
+        return self.path / ACTIVE_DIR / f"{self.name}_{self._index}"
+
+    def _open_split(self) -> None:
+        plugin = StoragePlugin.MCAP if self.storage == "mcap" else StoragePlugin.SQLITE3
+        writer = Writer(self._active_path(), version=9, storage_plugin=plugin)
+        if self.compression == "zstd":
+            # MCAP: zstd chunks (any MCAP reader decodes them); sqlite3: rosbag2's per-message
+            # zstd (compression_mode: message), which `ros2 bag` reads too.
+            mode = CompressionMode.STORAGE if self.storage == "mcap" else CompressionMode.MESSAGE
+            writer.set_compression(mode, CompressionFormat.ZSTD)
+        for key, value in self.custom_data.items():
+            writer.set_custom_data(key, value)
+        try:
+            writer.open()
+        except Exception as exc:
+            raise BagError(f"cannot open split in {self.path}: {oneline(exc)}") from None
+        self._writer = writer
+        self._conns = {}
+        self._split_first = None
+        self._split_count = 0
+        self._split_bytes = 0
+        for spec in self.topics.values():
+            self._add_connection(spec)
+
+    def _add_connection(self, spec: TopicSpec) -> None:
+        assert self._writer is not None
+        try:
+            self._conns[spec.topic] = self._writer.add_connection(
+                spec.topic, spec.msgtype, msgdef=spec.msgdef, rihs01=spec.rihs01,
+                offered_qos_profiles=list(spec.qos))
+        except Exception as exc:
+            raise BagError(f"cannot add {spec.topic} to {self.path}: {oneline(exc)}") from None
+
+    def _close_split(self) -> Path:
+        writer, self._writer = self._writer, None
+        assert writer is not None
+        try:
+            writer.close()
+            split_meta = yaml.safe_load(writer.metapath.read_text(encoding="utf-8"))
+            info = split_meta["rosbag2_bagfile_information"]
+            fname = info["relative_file_paths"][0]
+            dest = self.path / fname
+            _fsync(writer.path / fname)
+            os.replace(writer.path / fname, dest)
+            writer.metapath.unlink()
+            writer.path.rmdir()
+            write_metadata(self.path, self._merge(info))
+        except Exception as exc:
+            raise BagError(f"cannot close split of {self.path}: {oneline(exc)}") from None
+        self.closed_files.append(dest)
+        return dest
+
+    def _merge(self, info: dict[str, Any]) -> dict[str, Any]:
+        """Add a closed split's metadata to the bag's; returns the bag's."""
+        if self._meta is None:
+            self._meta = {**info, "relative_file_paths": [], "files": [],
+                          "topics_with_message_count": [], "message_count": 0}
+        meta = self._meta
+        meta["relative_file_paths"].extend(info["relative_file_paths"])
+        meta["files"].extend(info["files"])
+        meta["message_count"] += info["message_count"]
+        topics = {(t["topic_metadata"]["name"], t["topic_metadata"]["type"]): t
+                  for t in meta["topics_with_message_count"]}
+        for entry in info["topics_with_message_count"]:
+            key = (entry["topic_metadata"]["name"], entry["topic_metadata"]["type"])
+            if key in topics:
+                topics[key]["message_count"] += entry["message_count"]
+            else:
+                meta["topics_with_message_count"].append(entry)
+        start, duration = time_span(meta["files"])
+        meta["starting_time"] = {"nanoseconds_since_epoch": start}
+        meta["duration"] = {"nanoseconds": duration}
+        return meta
+
+    def _remove_active_dir(self) -> None:
+        active = self.path / ACTIVE_DIR
+        if active.is_dir() and not any(active.iterdir()):
+            active.rmdir()
+
+
+def _fsync(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)

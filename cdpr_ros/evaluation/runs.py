@@ -1,0 +1,101 @@
+"""Evaluation runs: controllers by name, every controller on every paper trajectory in one
+protocol, and the per-protocol tables and plots that ``cdpr-eval table`` writes."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from cdpr_ros.control.base import Controller
+from cdpr_ros.control.gains import load_gains
+from cdpr_ros.control.pid import PIDController
+from cdpr_ros.evaluation.protocols import run_timed, run_waypoints
+from cdpr_ros.evaluation.reporting import plot_runs, write_table
+from cdpr_ros.model.dynamics import Realism
+from cdpr_ros.model.robot import RobotDescription
+from cdpr_ros.reference.trajectories import (
+    DEFAULT_PERIODS,
+    make_timed,
+    waypoints,
+)
+from cdpr_ros.rl.task import TaskConfig
+
+PROTOCOLS = ("waypoint", "timed")
+
+
+def make_controller(name: str, robot: RobotDescription, dt: float,
+                    gains: Path | None = None) -> Controller:
+    """``pid`` (tuned gains for ``dt``) or a policy name / zip path from the manifest."""
+    if name == "pid":
+        return PIDController(robot, load_gains(gains, dt))
+    from cdpr_ros.control.policy import PolicyController
+
+    return PolicyController.from_name(robot, name)
+
+
+def evaluate(controllers: list[str], trajectories: list[str], protocol: str, dt: float,
+             mode: str, robot: RobotDescription, gains: Path | None = None,
+             points: int | None = None, budget_s: float | None = None,
+             periods: dict[str, float] | None = None,
+             realism: Realism | None = None) -> tuple[dict, list[dict]]:
+    """Run every controller on every trajectory; returns the table and the raw runs.
+
+    ``budget_s`` is the waypoint protocol's time per waypoint in seconds (default 32 steps),
+    so a sweep over ``dt`` keeps the same time budget.
+    """
+    rows: list[dict[str, Any]] = []
+    runs: list[dict[str, Any]] = []
+    steps = 32 if budget_s is None else max(1, int(round(budget_s / dt)))
+    config = TaskConfig(dt=dt, mode=mode, max_steps=steps, realism=realism or Realism())
+    for traj in trajectories:
+        for name in controllers:
+            ctrl = make_controller(name, robot, dt, gains)
+            if protocol == "waypoint":
+                pts = waypoints(traj, points if traj != "circle" else None)
+                res = run_waypoints(ctrl, robot, pts, config)
+                row = {"controller": name, "trajectory": traj, **res.summary()}
+                runs.append({"label": name, "trajectory": traj, "reference": pts,
+                             "actual": res.positions, "times": res.times,
+                             "errors": res.errors})
+            else:
+                period = (periods or DEFAULT_PERIODS)[traj]
+                timed = make_timed(traj, period=period)
+                tres = run_timed(ctrl, robot, timed, dt, mode, realism=realism)
+                row = {"controller": name, "trajectory": traj, "period_s": period,
+                       **tres.summary()}
+                runs.append({"label": name, "trajectory": traj, "reference": tres.references,
+                             "actual": tres.positions, "times": tres.times,
+                             "errors": tres.errors})
+            rows.append(row)
+    table = {"protocol": protocol, "dt": dt, "mode": mode,
+             "steps_per_waypoint": steps if protocol == "waypoint" else None, "rows": rows}
+    return table, runs
+
+
+def table_columns(protocol: str) -> list[tuple[str, str]]:
+    """(key, header) of each column of a protocol's table."""
+    columns = [("controller", "controller"), ("trajectory", "trajectory"),
+               ("rms_m", "RMS (m)"), ("max_m", "max (m)"), ("sim_time_s", "sim time (s)"),
+               ("saturation_share", "saturated share")]
+    if protocol == "timed":
+        columns.insert(2, ("period_s", "period (s)"))
+        columns.insert(6, ("time_to_complete_s", "complete at (s)"))
+    return columns
+
+
+def write_protocol_table(out: Path, protocol: str, controllers: list[str],
+                         trajectories: list[str], dt: float, mode: str,
+                         robot: RobotDescription, gains: Path | None = None,
+                         points: int | None = None, plots: bool = True) -> Path:
+    """Evaluate, write ``<out>/<protocol>_table.{md,json}`` (and one plot per trajectory,
+    ``<out>/<protocol>_<trajectory>.png``); returns the Markdown table's path."""
+    table, runs = evaluate(controllers, trajectories, protocol, dt, mode, robot, gains, points)
+    stem = out / f"{protocol}_table"
+    write_table(stem, table, table_columns(protocol),
+                f"{protocol} protocol, dt = {dt:g} s, {mode} physics")
+    if plots:
+        for traj in trajectories:
+            plot_runs(out / f"{protocol}_{traj}.png",
+                      [r for r in runs if r["trajectory"] == traj],
+                      f"{traj}, {protocol} protocol, dt = {dt:g} s")
+    return stem.with_suffix(".md")

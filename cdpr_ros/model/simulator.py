@@ -1,0 +1,169 @@
+"""The simulated robot's command handling and its two stepping modes, over a :class:`Plant`.
+
+No clock is read here: the caller passes the times in (ROS clock nanoseconds for the plant's
+time line, monotonic wall seconds for arrival gaps and waiting).
+
+* :class:`RealTimeStepper`: the plant is integrated up to ``now`` whenever a command arrives
+  (so each command acts from its arrival, zero-order hold) and on every state tick; braked
+  (held still) until the first command if asked; commands further apart than 1.5 x the
+  expected period count as a gap.
+* :class:`LockstepStepper`: the simulation time advances exactly one step when the command for
+  the current stamp arrives, or when no command came within the timeout (the held command is
+  reused and a gap counted); until the first step it asks again for the first state.
+"""
+
+from __future__ import annotations
+
+import enum
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from cdpr_ros.model.dynamics import Plant
+
+GAP_FACTOR = 1.5
+"""Real time: a gap is a command arriving more than this many expected periods after the last."""
+
+REPEAT_FIRST_STATE_S = 0.5
+"""Lockstep, before the first step: the first state is said again this often (wall s)."""
+
+
+@dataclass
+class Counts:
+    """What the simulator has seen of its commands (diagnostics)."""
+
+    commands: int = 0  # accepted (clipped ones included)
+    rejected: int = 0  # wrong length or not finite
+    clipped: int = 0  # accepted after clipping to the tension limits
+    gaps: int = 0  # control periods without a fresh command
+
+    def as_dict(self) -> dict[str, int]:
+        return asdict(self)
+
+
+class Checked(NamedTuple):
+    """A checked command: the tensions to hold (None: rejected) and whether they were clipped."""
+
+    tensions: np.ndarray | None
+    clipped: bool
+
+
+class _Stepper:
+    """What both modes share: the plant, the held command and the counters."""
+
+    def __init__(self, plant: Plant) -> None:
+        self.plant = plant
+        self.counts = Counts()
+        self.command = np.zeros(plant.robot.n_cables)
+
+    def check(self, tensions: Sequence[float]) -> Checked:
+        """Reject a command of the wrong length or with a non-finite value; clip the rest."""
+        arr = np.asarray(tensions, dtype=np.float64)
+        if arr.shape != (self.plant.robot.n_cables,) or not np.all(np.isfinite(arr)):
+            self.counts.rejected += 1
+            return Checked(None, False)
+        clipped = self.plant.clip(arr)
+        was_clipped = bool(np.any(clipped != arr))
+        self.counts.clipped += int(was_clipped)
+        self.counts.commands += 1
+        return Checked(clipped, was_clipped)
+
+    def reset(self, position: np.ndarray) -> None:
+        """Put the end effector at ``position`` at rest, with no command held."""
+        self.plant.reset(np.asarray(position, dtype=np.float64)[None])
+        self.command = np.zeros(self.plant.robot.n_cables)
+
+
+class RealTimeStepper(_Stepper):
+    """Real time: integrate to now, braked until the first command, arrival gaps counted.
+
+    ``expected_command_period`` (s, 0 = off) is the period the commands should come at.
+    """
+
+    def __init__(self, plant: Plant, now_ns: int, hold_until_first_command: bool = True,
+                 expected_command_period: float = 0.0) -> None:
+        super().__init__(plant)
+        self.hold = hold_until_first_command
+        self.braked = hold_until_first_command
+        self.expected_command_period = expected_command_period
+        self.last_ns = now_ns
+        self._last_arrival: float | None = None
+
+    def integrate_to(self, now_ns: int) -> None:
+        """Hold the command (or the brakes) from the last time up to ``now_ns``."""
+        dt = (now_ns - self.last_ns) * 1e-9
+        if dt > 0:
+            if not self.braked:
+                self.plant.step(self.command[None], dt)
+            self.last_ns = now_ns
+
+    def on_command(self, tensions: np.ndarray, now_ns: int, wall_s: float) -> bool:
+        """A checked command arrived at ``now_ns`` (clock) / ``wall_s``; True if it ends a gap."""
+        period = self.expected_command_period
+        gap = (period > 0 and self._last_arrival is not None
+               and wall_s - self._last_arrival > GAP_FACTOR * period)
+        self.counts.gaps += int(gap)
+        self._last_arrival = wall_s
+        self.integrate_to(now_ns)
+        self.command = tensions
+        self.braked = False
+        return gap
+
+    def reset(self, position: np.ndarray) -> None:
+        super().reset(position)
+        self.braked = self.hold
+
+
+class Tick(enum.Enum):
+    """What a lockstep tick did."""
+
+    NOTHING = enum.auto()
+    REPEAT = enum.auto()  # not started: say the first state again
+    TIMEOUT = enum.auto()  # no command in time: stepped with the held one, a gap counted
+
+
+class LockstepStepper(_Stepper):
+    """Lockstep: one ``step_ns`` per command for the current stamp, or per ``timeout`` (wall s).
+
+    The simulation time ``sim_ns`` starts at 0. Before the first step nobody may be listening
+    yet, so instead of timing out the first state is said again every
+    :data:`REPEAT_FIRST_STATE_S`.
+    """
+
+    def __init__(self, plant: Plant, step_ns: int, timeout: float, wall_s: float) -> None:
+        super().__init__(plant)
+        self.step_ns = step_ns
+        self.timeout = timeout
+        self.sim_ns = 0
+        self.started = False
+        self._waiting_since = wall_s
+
+    def _advance(self, wall_s: float) -> None:
+        self.plant.step(self.command[None], self.step_ns * 1e-9)
+        self.sim_ns += self.step_ns
+        self.started = True
+        self._waiting_since = wall_s
+
+    def on_command(self, tensions: np.ndarray, stamp_ns: int, wall_s: float) -> bool:
+        """A checked command for ``stamp_ns``; True if it was for now and the time advanced."""
+        if stamp_ns != self.sim_ns:
+            return False
+        self.command = tensions
+        self._advance(wall_s)
+        return True
+
+    def tick(self, wall_s: float) -> Tick:
+        """Check the wait at ``wall_s``: repeat the first state or step with the held command."""
+        waited = wall_s - self._waiting_since
+        if not self.started:
+            if waited > REPEAT_FIRST_STATE_S:
+                self._waiting_since = wall_s
+                return Tick.REPEAT
+            return Tick.NOTHING
+        if waited > self.timeout:
+            self.counts.gaps += 1
+            self._advance(wall_s)
+            return Tick.TIMEOUT
+        return Tick.NOTHING

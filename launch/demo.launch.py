@@ -1,0 +1,62 @@
+"""The ``make demo`` graph on a ROS 2 Jazzy install: ``ros2 launch cdpr_ros demo.launch.py``.
+
+sim_node, pid_controller, the policy controller (node name = the policy), trajectory_publisher
+and command_arbiter with ``share/cdpr_ros/config/demo.yaml``, and a bag_recorder of the same
+topics as the demo's bag (cdpr_ros/orchestration/demo.py). ``make demo`` drives segments through
+parameters; here the trajectory publisher runs the circle at once (``running:=false`` to hold),
+and the controller is swapped with
+``ros2 param set /command_arbiter active_controller ppo_track``.
+
+Arguments: ``policy`` (ppo_track), ``rate`` (control rate, Hz), ``running``, ``record``
+(true: record a bag) and ``bag`` (its folder; empty: ``rosbag2_<date-time>`` in the cwd).
+"""
+
+import os
+
+from ament_index_python.packages import get_package_share_directory
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument
+from launch.conditions import IfCondition
+from launch.substitutions import LaunchConfiguration
+from launch_ros.actions import Node
+from launch_ros.parameter_descriptions import ParameterValue
+
+PACKAGE = 'cdpr_ros'
+
+
+def generate_launch_description() -> LaunchDescription:
+    params_file = os.path.join(get_package_share_directory(PACKAGE), 'config', 'demo.yaml')
+    policy = LaunchConfiguration('policy')
+    policy_name = ParameterValue(policy, value_type=str)
+    rate = ParameterValue(LaunchConfiguration('rate'), value_type=float)
+    # a list of strings from substitutions: each item a list (launch_ros joins each one)
+    recorded = [['/cdpr/state'], ['/cdpr/cable_forces'], ['/cdpr/setpoint'],
+                ['/cdpr/active_controller'], ['/cdpr/pid/cable_forces'],
+                ['/cdpr/', policy, '/cable_forces']]
+    return LaunchDescription([
+        DeclareLaunchArgument('policy', default_value='ppo_track',
+                              description='policy of the second controller (policies/)'),
+        DeclareLaunchArgument('rate', default_value='10.0', description='control rate, Hz'),
+        DeclareLaunchArgument('running', default_value='true',
+                              description='publish the circle from the start'),
+        DeclareLaunchArgument('record', default_value='true', description='record a bag'),
+        DeclareLaunchArgument('bag', default_value='',
+                              description="bag folder ('': rosbag2_<date-time> in the cwd)"),
+        Node(package=PACKAGE, executable='bag_recorder', output='screen',
+             condition=IfCondition(LaunchConfiguration('record')),
+             parameters=[{'topics': recorded, 'storage': 'mcap', 'output': ParameterValue(
+                 LaunchConfiguration('bag'), value_type=str)}]),
+        Node(package=PACKAGE, executable='sim_node', output='screen',
+             parameters=[params_file]),
+        Node(package=PACKAGE, executable='pid_controller', output='screen',
+             parameters=[params_file, {'control_rate': rate}]),
+        Node(package=PACKAGE, executable='policy_controller', name=policy, output='screen',
+             parameters=[params_file, {
+                 'policy': policy_name, 'controller_name': policy_name,
+                 'output_topic': ['cdpr/', policy, '/cable_forces'], 'control_rate': rate}]),
+        Node(package=PACKAGE, executable='trajectory_publisher', output='screen',
+             parameters=[params_file, {'running': ParameterValue(
+                 LaunchConfiguration('running'), value_type=bool)}]),
+        Node(package=PACKAGE, executable='command_arbiter', output='screen',
+             parameters=[params_file, {'controllers': [['pid'], [policy]]}]),
+    ])

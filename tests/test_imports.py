@@ -1,0 +1,211 @@
+"""Import boundaries: the core imports without ROS, and no cdpr_ros modules import each other
+in a cycle. Both read the cdpr_ros that is imported, so they hold for an install too."""
+
+from __future__ import annotations
+
+import ast
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import cdpr_ros
+
+PACKAGE = Path(cdpr_ros.__file__).parent
+# The packages that talk to ROS or start processes; every other module of cdpr_ros is core.
+ROS_SIDE = ("cdpr_ros.ros", "cdpr_ros.nodes", "cdpr_ros.cli", "cdpr_ros.orchestration",
+            "sim_node")
+# What the core must not need: the ROS client library, message packages, ROS tooling.
+ROS_PACKAGES = ("rclpy", "rcl_interfaces", "builtin_interfaces", "std_msgs", "std_srvs",
+                "geometry_msgs", "sensor_msgs", "visualization_msgs", "cdpr_msgs",
+                "rosidl_runtime_py", "rosbag2_py", "launch", "launch_ros")
+# Asked for share/cdpr_ros where it is installed (cdpr_ros.paths); the core imports without it.
+OPTIONAL = ("ament_index_python",)
+
+CHILD = r"""
+import importlib, importlib.abc, json, pkgutil, sys
+
+blocked = tuple(json.loads(sys.argv[1]))
+ros_side = tuple(json.loads(sys.argv[2]))
+
+
+class Blocker(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path=None, target=None):
+        if any(name == b or name.startswith(b + ".") for b in blocked):
+            raise ModuleNotFoundError(f"{name} is blocked: the core must import without it",
+                                      name=name)
+        return None
+
+
+sys.meta_path.insert(0, Blocker())
+try:
+    import rclpy  # noqa: F401
+except ModuleNotFoundError:
+    pass
+else:
+    sys.exit("the blocker let rclpy through")
+import cdpr_ros
+
+names = []
+for top in pkgutil.iter_modules(cdpr_ros.__path__, "cdpr_ros."):
+    if top.name in ros_side:
+        continue
+    names.append(top.name)
+    if top.ispkg:
+        package = importlib.import_module(top.name)
+        names += [m.name for m in pkgutil.walk_packages(package.__path__, top.name + ".")]
+for name in names:
+    importlib.import_module(name)
+leaked = sorted(m for m in sys.modules if any(m == b or m.startswith(b + ".") for b in blocked))
+print(json.dumps({"imported": names, "leaked": leaked}))
+"""
+
+
+def test_core_imports_without_ros():
+    """Every core module imports with the ROS packages and the ROS-side subpackages blocked."""
+    run = subprocess.run(
+        [sys.executable, "-c", CHILD, json.dumps(ROS_PACKAGES + OPTIONAL + ROS_SIDE),
+         json.dumps(ROS_SIDE)],
+        capture_output=True, text=True, timeout=300, check=False)
+    assert run.returncode == 0, run.stderr[-3000:]
+    result = json.loads(run.stdout.splitlines()[-1])
+    assert result["leaked"] == []
+    imported = set(result["imported"])
+    for layer in ("model", "reference", "control", "rl", "evaluation", "bags"):
+        assert any(name.startswith(f"cdpr_ros.{layer}.") for name in imported), layer
+    assert {"cdpr_ros.paths", "cdpr_ros.rl.env", "cdpr_ros.control.policy"} <= imported
+    assert not any(name.startswith(ROS_SIDE) for name in imported)
+
+
+def _module_name(path: Path) -> str:
+    parts = path.relative_to(PACKAGE.parent).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def test_core_imports_no_ros_in_functions_either():
+    """An import inside a function only fails when it runs: the core has none of ROS."""
+    blocked = ROS_PACKAGES + ROS_SIDE
+    found = []
+    for path in sorted(PACKAGE.rglob("*.py")):
+        name = _module_name(path)
+        if name.startswith(ROS_SIDE):
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                modules = [alias.name for alias in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                modules = [node.module]
+            else:
+                continue
+            found += [f"{name}:{node.lineno} imports {m}" for m in modules
+                      if any(m == b or m.startswith(b + ".") for b in blocked)]
+    assert found == []
+
+
+def _module_level_imports(tree: ast.Module, name: str,
+                          is_package: bool) -> list[tuple[str, list[str]]]:
+    """What the module imports when it is imported, as (module, names from it) pairs:
+    statements outside functions and classes (``if``/``try`` included, ``if TYPE_CHECKING:``
+    left out), relative ones resolved."""
+    found: list[tuple[str, list[str]]] = []
+
+    def visit(body: list[ast.stmt]) -> None:
+        for node in body:
+            if isinstance(node, ast.Import):
+                found.extend((alias.name, []) for alias in node.names)
+            elif isinstance(node, ast.ImportFrom):
+                base = node.module or ""
+                if node.level:
+                    package = name.split(".") if is_package else name.split(".")[:-1]
+                    package = package[:len(package) - node.level + 1]
+                    base = ".".join(package + ([base] if base else []))
+                found.append((base, [alias.name for alias in node.names]))
+            elif isinstance(node, ast.If):
+                test = node.test
+                if not (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING"
+                        or isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING"):
+                    visit(node.body)
+                visit(node.orelse)
+            elif isinstance(node, ast.Try):
+                for block in (node.body, node.orelse, node.finalbody):
+                    visit(block)
+                for handler in node.handlers:
+                    visit(handler.body)
+
+    visit(tree.body)
+    return found
+
+
+def import_graph(package: Path = PACKAGE) -> dict[str, set[str]]:
+    """cdpr_ros module -> the cdpr_ros modules it imports at module level (``from a import b``
+    counts as ``a.b`` where that is a module, else as ``a``)."""
+    files = {_module_name(path): path for path in sorted(package.rglob("*.py"))}
+    graph: dict[str, set[str]] = {}
+    for name, path in files.items():
+        targets = set()
+        for module, names in _module_level_imports(ast.parse(path.read_text()), name,
+                                                   path.name == "__init__.py"):
+            submodules = {f"{module}.{n}" for n in names} & files.keys()
+            targets |= submodules
+            if len(submodules) < len(names) or not names:
+                targets.add(module)
+        graph[name] = {t for t in targets if t in files and t != name}
+    return graph
+
+
+def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
+    """One import cycle ``[a, b, ..., a]``, or None (depth-first search)."""
+    state: dict[str, int] = {}  # 1: on the current path, 2: done
+    path: list[str] = []
+
+    def visit(node: str) -> list[str] | None:
+        state[node] = 1
+        path.append(node)
+        for nxt in sorted(graph[node]):
+            if state.get(nxt) == 1:
+                return path[path.index(nxt):] + [nxt]
+            if nxt not in state and (cycle := visit(nxt)) is not None:
+                return cycle
+        path.pop()
+        state[node] = 2
+        return None
+
+    for node in sorted(graph):
+        if node not in state and (cycle := visit(node)) is not None:
+            return cycle
+    return None
+
+
+def test_find_cycle_finds_one_and_only_one():
+    assert find_cycle({"a": {"b"}, "b": {"c"}, "c": set()}) is None
+    assert find_cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == ["a", "b", "c", "a"]
+
+
+def test_no_import_cycles_among_cdpr_ros_modules():
+    graph = import_graph()
+    assert "cdpr_ros.rl.task" in graph["cdpr_ros.rl.env"]  # the graph sees real imports
+    assert "cdpr_ros.model.robot" in graph["cdpr_ros.rl.task"]
+    cycle = find_cycle(graph)
+    assert cycle is None, "import cycle: " + " -> ".join(cycle or [])
+
+
+def layer_graph(graph: dict[str, set[str]]) -> dict[str, set[str]]:
+    """The module graph collapsed to cdpr_ros's subpackages (``cdpr_ros.model``, ...) and its
+    top-level modules (``cdpr_ros.paths``)."""
+
+    def layer(module: str) -> str:
+        return ".".join(module.split(".")[:2])
+
+    layers: dict[str, set[str]] = {}
+    for module, targets in graph.items():
+        layers.setdefault(layer(module), set()).update(
+            layer(t) for t in targets if layer(t) != layer(module))
+    return layers
+
+
+def test_no_import_cycles_among_layers():
+    """The layers stack: model <- reference <- control/rl <- evaluation <- cli, never back."""
+    layers = layer_graph(import_graph())
+    assert "cdpr_ros.model" in layers["cdpr_ros.rl"]
+    cycle = find_cycle(layers)
+    assert cycle is None, "layer cycle: " + " -> ".join(cycle or [])

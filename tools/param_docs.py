@@ -1,0 +1,69 @@
+"""Write (or check) the README's parameter tables from the nodes' ParameterTables.
+
+    .venv/bin/python tools/param_docs.py           # rewrite README.md's tables
+    .venv/bin/python tools/param_docs.py --check   # exit 1 if README.md is out of date
+
+Each node's table sits in README.md between ``<!-- parameters: NODE -->`` and
+``<!-- end parameters -->``; tests/test_parameters.py runs the check.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import re
+import sys
+from pathlib import Path
+
+README = Path(__file__).resolve().parents[1] / "README.md"
+NODE_MODULES = {
+    "sim_node": "sim_node.sim_node",
+    "pid_controller": "cdpr_ros.nodes.pid_controller",
+    "policy_controller": "cdpr_ros.nodes.policy_controller",
+    "trajectory_publisher": "cdpr_ros.nodes.trajectory_publisher",
+    "command_arbiter": "cdpr_ros.nodes.command_arbiter",
+    "bag_recorder": "cdpr_ros.nodes.bag_recorder",
+    "bag_player": "cdpr_ros.nodes.bag_player",
+}
+BLOCK = re.compile(r"(<!-- parameters: (\w+) -->\n).*?(<!-- end parameters -->)", re.S)
+
+
+def parameter_table(node: str):
+    """The ParameterTable of ``node`` (imports its module)."""
+    return importlib.import_module(NODE_MODULES[node]).PARAMETERS
+
+
+def render(text: str) -> str:
+    """``text`` with every parameter block regenerated."""
+
+    def block(m: re.Match[str]) -> str:
+        node = m.group(2)
+        if node not in NODE_MODULES:
+            raise KeyError(f"README parameter block for unknown node {node!r}")
+        return f"{m.group(1)}{parameter_table(node).markdown()}\n{m.group(3)}"
+
+    return BLOCK.sub(block, text)
+
+
+def documented_nodes(text: str) -> list[str]:
+    return [m.group(2) for m in BLOCK.finditer(text)]
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--check", action="store_true", help="only check, exit 1 if stale")
+    args = parser.parse_args(argv)
+    text = README.read_text()
+    new = render(text)
+    if args.check:
+        if new != text:
+            print("README.md parameter tables are stale: run tools/param_docs.py",
+                  file=sys.stderr)
+            return 1
+        return 0
+    README.write_text(new)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
