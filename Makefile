@@ -51,9 +51,12 @@ $(STAMP_MSGS): $(MSG_SRCS) $(STAMP_DEPS)
 	tools/build_msgs.sh $(VENV) build/cdpr_msgs
 	touch $@
 
-# DDS kept on this host and on a private domain per run, logs in a temp dir.
+# DDS kept on this host (discovery and data: UDP bound to 127.0.0.1 by the Fast DDS profile, the
+# range left to it) and on a private domain per run, logs in a temp dir. README "Network".
 demo: setup
-	export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST; \
+	export ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT; \
+	export FASTRTPS_DEFAULT_PROFILES_FILE=$(CURDIR)/config/fastdds_loopback.xml; \
+	export FASTDDS_DEFAULT_PROFILES_FILE=$(CURDIR)/config/fastdds_loopback.xml; \
 	export ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-$$(( $$$$ % 100 + 1 ))}; \
 	export ROS_LOG_DIR=$${ROS_LOG_DIR:-$$(mktemp -d -t cdpr-demo-log.XXXXXX)}; \
 	$(VPY) -m cdpr_ros.cli.demo

@@ -16,10 +16,11 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml', 'LICENSE']),
-        ('share/' + package_name + '/config', sorted(glob('config/*.yaml'))),
+        ('share/' + package_name + '/config',
+         sorted(glob('config/*.yaml') + glob('config/*.xml'))),
         ('share/' + package_name + '/config/train', sorted(glob('config/train/*.yaml'))),
         ('share/' + package_name + '/policies',
-         sorted(glob('policies/*.zip') + glob('policies/*.json'))),
+         sorted(glob('policies/*.zip') + glob('policies/*.json') + glob('policies/*.npz'))),
         ('share/' + package_name + '/launch', sorted(glob('launch/*.launch.py'))),
     ],
     install_requires=['setuptools'],

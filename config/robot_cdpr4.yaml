@@ -1,4 +1,6 @@
 # The 4-cable under-constrained CDPR of the paper (REFERENCE.md). SI units (REP 103).
+# Required (no defaults: cdpr_ros.model.robot.REQUIRED_FIELDS): anchors, mass, tension_min,
+# tension_max, max_speed, workspace. The rest default to the values written here.
 name: cdpr4
 frame_id: world
 mass: 1.0              # kg, end effector as a point mass

@@ -1,5 +1,7 @@
 # An 8-cable variant on the same frame (four upper and four lower exit points), to check that
 # nothing in the core assumes four cables.
+# Required (no defaults: cdpr_ros.model.robot.REQUIRED_FIELDS): anchors, mass, tension_min,
+# tension_max, max_speed, workspace. The rest default to the values written here.
 name: cdpr8
 frame_id: world
 mass: 1.0

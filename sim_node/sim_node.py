@@ -7,6 +7,15 @@ command computed from the current state (same stamp) has arrived, or when ``lock
 of wall time passes (the held command is then reused and a gap counted). The rules are
 :mod:`cdpr_ros.model.simulator`'s; this node wires them to topics, timers and parameters.
 
+Safety (:mod:`cdpr_ros.safety`, the same classes a hardware driver uses): every command passes
+the acceptance checks (length, stamp age / future / order, or the lockstep step's stamp, finite,
+range with a clip tolerance, optional rate limit); the watchdog holds (brakes) after
+``command_timeout`` without a valid command and resumes after ``resume_commands`` consecutive
+fresh ones (real time only: in lockstep the sim waits for commands by design); the e-stop
+(``cdpr/estop`` true, or ``~/estop``) latches a hold until ``~/reset_estop``; the end effector
+stops and holds at the workspace box + ``workspace_margin`` (frame and floor). Every hold is
+one log line and a /diagnostics ERROR at once.
+
 A hardware driver that replaces this node must provide the same contract: subscribe to
 ``cdpr/cable_forces`` (cdpr_msgs/CableForces, N), publish ``cdpr/state``
 (cdpr_msgs/EndEffectorState) at a steady rate with the sampling time in the stamp.
@@ -21,13 +30,13 @@ import numpy as np
 from builtin_interfaces.msg import Time
 from cdpr_msgs.msg import CableForces, EndEffectorState
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import Point
 from rclpy.node import Node
+from rclpy.qos import QoSProfile
 from rclpy.timer import Timer
 from rosgraph_msgs.msg import Clock
-from std_msgs.msg import ColorRGBA
+from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
-from visualization_msgs.msg import Marker, MarkerArray
+from visualization_msgs.msg import MarkerArray
 
 from cdpr_ros.model.dynamics import INTEGRATION_MODES, Plant, Realism
 from cdpr_ros.model.kinematics import cable_lengths
@@ -36,6 +45,8 @@ from cdpr_ros.model.simulator import LockstepStepper, RealTimeStepper, Tick
 from cdpr_ros.ros.contract import (
     COMMAND_QOS,
     COMMAND_TOPIC,
+    ESTOP_QOS,
+    ESTOP_TOPIC,
     MARKER_QOS,
     MARKERS_TOPIC,
     STATE_QOS,
@@ -44,6 +55,24 @@ from cdpr_ros.ros.contract import (
 from cdpr_ros.ros.conversions import ns_to_stamp, set_xyz, stamp_to_ns
 from cdpr_ros.ros.params import Param, ParameterTable, finite_vector, period_of
 from cdpr_ros.ros.runner import run_node
+from cdpr_ros.safety.acceptance import AcceptanceConfig, CommandAcceptance
+from cdpr_ros.safety.status import RecentWindow, level_of
+from cdpr_ros.safety.supervisor import SafetySupervisor
+from cdpr_ros.safety.watchdog import Watchdog
+from cdpr_ros.safety.workspace import WorkspaceGuard
+from sim_node.markers import markers
+
+AUTO_TIMEOUT_PERIODS = 2.5
+"""command_timeout 0 (auto): this many expected command periods (hold within 3 periods)."""
+AUTO_TIMEOUT_S = 0.5
+"""command_timeout 0 (auto) with no expected_command_period."""
+
+# The robot's command reader keeps more than the topic's keep-last 10: a flood from another
+# publisher (thousands a second, rejected at ~10 us each) must not push the real controller's
+# commands out of the queue before they are taken (the watchdog then held the robot).
+COMMAND_READER_QOS = QoSProfile(depth=500, history=COMMAND_QOS.history,
+                                reliability=COMMAND_QOS.reliability,
+                                durability=COMMAND_QOS.durability)
 
 PARAMETERS = ParameterTable(
     Param("robot", "cdpr4",
@@ -72,6 +101,25 @@ PARAMETERS = ParameterTable(
     Param("expected_command_period", 0.0,
           "real time: count a gap when commands are further apart than 1.5 x this (0 = off)",
           unit="s", low=0.0, high=10.0),
+    Param("watchdog", True, "real time: hold (brakes) when no valid command came for "
+          "command_timeout (lockstep waits by design: no watchdog)"),
+    Param("command_timeout", 0.0,
+          f"watchdog timeout; 0 = auto: {AUTO_TIMEOUT_PERIODS} x expected_command_period, or "
+          f"{AUTO_TIMEOUT_S} s if that is 0", unit="s", low=0.0, high=60.0),
+    Param("resume_commands", 3, "leave a watchdog hold after this many consecutive valid "
+          "commands, each within command_timeout of the previous", low=1, high=1000),
+    Param("max_command_age", 0.5, "real time: reject a command stamped longer ago than this "
+          "(receiving clock; 0 = off)", unit="s", low=0.0, high=60.0),
+    Param("future_tolerance", 0.05, "real time: reject a command stamped further ahead than "
+          "this", unit="s", low=0.0, high=60.0),
+    Param("clip_tolerance", 0.01, "clip tensions at most this far outside the limits (a "
+          "controller's own clip, rounded); reject beyond", unit="N", low=0.0, high=100.0),
+    Param("tension_rate_limit", 0.0, "bound each tension's change per second of stamp "
+          "(0 = off)", unit="N/s", low=0.0, high=1.0e6),
+    Param("workspace_margin", 0.1, "hold when the end effector leaves the workspace box grown "
+          "by this (the frame and floor)", unit="m", low=0.0, high=1.0, read_only=True),
+    Param("diagnostics_window", 2.0, "diagnostics report what happened within this window",
+          unit="s", low=0.1, high=60.0),
     Param("sensor_noise", 0.0, "position noise std", unit="m", low=0.0, high=0.1),
     Param("actuation_noise", 0.0, "tension noise std", unit="N", low=0.0, high=10.0),
     Param("mass_error", 0.0, "true mass / model mass - 1", low=-0.9, high=10.0,
@@ -105,13 +153,27 @@ class SimNode(Node):
         self.state_pub = self.create_publisher(EndEffectorState, STATE_TOPIC, STATE_QOS)
         self.marker_pub = self.create_publisher(MarkerArray, MARKERS_TOPIC, MARKER_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_subscription(CableForces, COMMAND_TOPIC, self._on_command, COMMAND_QOS)
+        self.values = values
+        self.safety = SafetySupervisor(
+            CommandAcceptance(AcceptanceConfig(
+                self.robot.n_cables, self.robot.tension_min, self.robot.tension_max,
+                values["clip_tolerance"], values["max_command_age"],
+                values["future_tolerance"], values["tension_rate_limit"])),
+            Watchdog(self._command_timeout(values), values["resume_commands"]),
+            WorkspaceGuard(self.robot.workspace, values["workspace_margin"]))
+        self.window = RecentWindow(values["diagnostics_window"])
+        self._last_log = -1e9
+        self.create_subscription(CableForces, COMMAND_TOPIC, self._on_command,
+                                 COMMAND_READER_QOS)
+        self.create_subscription(Bool, ESTOP_TOPIC, self._on_estop_topic, ESTOP_QOS)
         self.create_service(Trigger, "~/reset", self._on_reset)
+        self.create_service(Trigger, "~/estop", self._on_estop_service)
+        self.create_service(Trigger, "~/reset_estop", self._on_reset_estop)
         PARAMETERS.bind(self, validate=self._validate, apply=self._apply)
 
         self._marker_timer: Timer | None = None
         self._set_marker_rate(values["marker_rate"])
-        self.create_timer(1.0, self._publish_diagnostics)
+        self._last_diag = -1e9  # published from the ticks (1 Hz) and at once on events
         self.stepper: LockstepStepper | RealTimeStepper
         if values["lockstep"]:
             self.clock_pub = self.create_publisher(Clock, "/clock", 10)
@@ -126,9 +188,18 @@ class SimNode(Node):
                 values["hold_until_first_command"], values["expected_command_period"])
             self._state_timer = self.create_timer(period_of(values["state_rate"]),
                                                   self._realtime_tick)
-            how = "real time"
+            how = f"real time, watchdog {self.safety.watchdog.timeout} s"
         self.get_logger().info(f"{self.robot.name}: {self.robot.n_cables} cables, "
                                f"{values['integration_mode']} physics, {how}")
+
+    def _command_timeout(self, values: dict[str, Any]) -> float:
+        """The watchdog timeout in effect (0 = off): lockstep or ``watchdog`` false: off."""
+        if values["lockstep"] or not values["watchdog"]:
+            return 0.0
+        if values["command_timeout"] > 0:
+            return float(values["command_timeout"])
+        period = values["expected_command_period"]
+        return AUTO_TIMEOUT_PERIODS * period if period > 0 else AUTO_TIMEOUT_S
 
     # -------------------------------------------------------------------- parameters
     def _validate(self, changes: dict[str, Any], values: dict[str, Any]) -> str | None:
@@ -146,6 +217,16 @@ class SimNode(Node):
 
     def _apply(self, changes: dict[str, Any]) -> None:
         stepper = self.stepper
+        self.values.update(changes)
+        self.safety.watchdog.timeout = self._command_timeout(self.values)
+        self.safety.watchdog.resume_after = self.values["resume_commands"]
+        config = self.safety.acceptance.config
+        config.clip_tolerance = self.values["clip_tolerance"]
+        config.max_command_age = self.values["max_command_age"]
+        config.future_tolerance = self.values["future_tolerance"]
+        config.rate_limit = self.values["tension_rate_limit"]
+        if "diagnostics_window" in changes:
+            self.window = RecentWindow(changes["diagnostics_window"])
         for name, value in changes.items():
             if name == "initial_position":
                 self.initial = np.asarray(value, dtype=np.float64)
@@ -177,33 +258,97 @@ class SimNode(Node):
 
     # ----------------------------------------------------------------------- commands
     def _on_command(self, msg: CableForces) -> None:
-        checked = self.stepper.check(msg.tensions)
-        counts = self.stepper.counts
-        if checked.tensions is None:
-            self.get_logger().warning(
-                f"rejected command from {msg.controller!r}: need {self.robot.n_cables} finite "
-                f"tensions, got {list(msg.tensions)} ({counts.rejected} rejected)",
-                throttle_duration_sec=1.0)
+        """Cheap for a rejected command: no allocation beyond the checks, throttled logging."""
+        stepper = self.stepper
+        lockstep = isinstance(stepper, LockstepStepper)
+        now = self.get_clock().now().nanoseconds
+        tensions = self.safety.on_command(
+            msg.tensions, stamp_to_ns(msg.header.stamp), now, time.monotonic(),
+            stepper.sim_ns if isinstance(stepper, LockstepStepper) else None)
+        self._report_events()
+        if tensions is None:
+            reason = self.safety.last_reason
+            if reason is not None:
+                self._throttled(lambda: f"rejected command from {msg.controller!r}: "
+                                f"{reason.value} ({self.safety.acceptance.counts.rejected[reason]}"
+                                f" so, {self.safety.acceptance.counts.rejected_total} in all)")
             return
-        if checked.clipped:
-            self.get_logger().warning(
-                f"clipped command from {msg.controller!r} to [{self.robot.tension_min}, "
-                f"{self.robot.tension_max}] N ({counts.clipped} clipped)",
-                throttle_duration_sec=1.0)
+        checked = stepper.check(tensions)  # the plant's own check: passes after acceptance
+        assert checked.tensions is not None
         self.last_controller = msg.controller
-        if isinstance(self.stepper, LockstepStepper):
-            if self.stepper.on_command(checked.tensions, stamp_to_ns(msg.header.stamp),
-                                       time.monotonic()):
-                self._publish_step(self.stepper.sim_ns)
-        elif self.stepper.on_command(checked.tensions, self.get_clock().now().nanoseconds,
-                                     time.monotonic()):
-            self._publish_diagnostics()  # a gap is reported at once
+        if lockstep:
+            assert isinstance(stepper, LockstepStepper)
+            if stepper.on_command(checked.tensions, stamp_to_ns(msg.header.stamp),
+                                  time.monotonic()):
+                self._guard_workspace()
+                self._publish_step(stepper.sim_ns)
+        else:
+            assert isinstance(stepper, RealTimeStepper)
+            gap = stepper.on_command(checked.tensions, now, time.monotonic())
+            self._guard_workspace()
+            if gap:
+                self._publish_diagnostics()  # a gap is reported at once
+
+    def _throttled(self, text: Any) -> None:
+        """One warning a second at most; ``text`` is only formatted when it is logged."""
+        mono = time.monotonic()
+        if mono - self._last_log >= 1.0:
+            self._last_log = mono
+            self.get_logger().warning(text())
+
+    def _report_events(self) -> None:
+        """Each safety event: one log line (ERROR for a hold) and diagnostics at once."""
+        events = self.safety.take_events()
+        for hold, event in events:
+            if hold:
+                self.get_logger().error(event)
+            else:
+                self.get_logger().info(event)
+        if events:
+            if self.safety.holding:
+                self.stepper.brake()
+            self._publish_diagnostics()
+
+    def _guard_workspace(self) -> None:
+        stop = self.safety.check_position(self.plant.position[0])
+        if stop is not None:
+            self.stepper.brake(at=stop)
+            self._report_events()
+
+    def _on_estop_topic(self, msg: Bool) -> None:
+        if msg.data:
+            self.safety.trigger_estop(f"{ESTOP_TOPIC} true")
+            self._report_events()
+
+    def _on_estop_service(self, request: Trigger.Request, response: Trigger.Response):
+        new = self.safety.trigger_estop("~/estop service")
+        self._report_events()
+        response.success = True
+        response.message = "e-stop latched" if new else "e-stop already latched"
+        return response
+
+    def _on_reset_estop(self, request: Trigger.Request, response: Trigger.Response):
+        response.message = f"cleared: {self.safety.reset_faults()}"
+        self._report_events()
+        response.success = True
+        return response
 
     def _realtime_tick(self) -> None:
         now = self.get_clock().now().nanoseconds
         assert isinstance(self.stepper, RealTimeStepper)
+        if self.safety.tick(time.monotonic()):
+            self.stepper.integrate_to(now)
+            self._report_events()  # brakes where it is now
         self.stepper.integrate_to(now)
+        self._guard_workspace()
         self.publish_state(now)
+        self._diagnostics_due()
+
+    def _diagnostics_due(self) -> None:
+        """1 Hz from the tick: in lockstep a separate 1 s timer beside the 5 ms one fired only
+        now and then under the EventsExecutor (2 in 6 s, measured on the code before)."""
+        if time.monotonic() - self._last_diag >= 1.0:
+            self._publish_diagnostics()
 
     def _lockstep_tick(self) -> None:
         stepper = self.stepper
@@ -211,6 +356,7 @@ class SimNode(Node):
         waiting_for = stepper.sim_ns
         tick = stepper.tick(time.monotonic())
         if tick is Tick.TIMEOUT:
+            self._guard_workspace()
             self._publish_diagnostics()  # a gap is reported at once
             self.get_logger().warning(
                 f"no command for t={waiting_for * 1e-9:.3f} s within "
@@ -218,6 +364,7 @@ class SimNode(Node):
                 throttle_duration_sec=1.0)
         if tick is not Tick.NOTHING:
             self._publish_step(stepper.sim_ns)
+        self._diagnostics_due()
 
     def _publish_step(self, sim_ns: int) -> None:
         """Lockstep: the simulation time on /clock, then the state at it."""
@@ -237,45 +384,45 @@ class SimNode(Node):
         self.state_pub.publish(msg)
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response):
+        """Back to the start at rest; the workspace fault is cleared, a latched e-stop is not."""
         self.stepper.reset(self.initial)
+        self.safety.watchdog.disarm()
+        if self.safety.guard.clear():
+            self.safety.events.append((False, "workspace fault cleared by ~/reset"))
+        if self.safety.holding:
+            self.stepper.brake()
+        self._report_events()
         response.success = True
-        response.message = f"reset to {self.initial.tolist()}"
+        response.message = f"reset to {self.initial.tolist()}" + (
+            " (e-stop still latched)" if self.safety.estop.latched else "")
         return response
 
     def _publish_markers(self) -> None:
-        stamp = self.get_clock().now().to_msg()
-        p = self.plant.position[0]
-        cables = Marker(ns="cables", id=0, type=Marker.LINE_LIST, action=Marker.ADD)
-        cables.scale.x = 0.005
-        cables.color = ColorRGBA(r=0.9, g=0.9, b=0.2, a=1.0)
-        end = Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))
-        for anchor in self.robot.anchors:
-            cables.points += [Point(x=float(anchor[0]), y=float(anchor[1]),
-                                    z=float(anchor[2])), end]
-        effector = Marker(ns="end_effector", id=1, type=Marker.SPHERE, action=Marker.ADD)
-        effector.pose.position = end
-        effector.pose.orientation.w = 1.0
-        effector.scale.x = effector.scale.y = effector.scale.z = 0.05
-        effector.color = ColorRGBA(r=0.2, g=0.5, b=1.0, a=1.0)
-        exits = Marker(ns="exit_points", id=2, type=Marker.SPHERE_LIST, action=Marker.ADD)
-        exits.scale.x = exits.scale.y = exits.scale.z = 0.04
-        exits.color = ColorRGBA(r=1.0, g=0.3, b=0.3, a=1.0)
-        exits.points = [Point(x=float(a[0]), y=float(a[1]), z=float(a[2]))
-                        for a in self.robot.anchors]
-        exits.pose.orientation.w = cables.pose.orientation.w = 1.0
-        for m in (cables, effector, exits):
-            m.header.stamp = stamp
-            m.header.frame_id = self.frame_id
-        self.marker_pub.publish(MarkerArray(markers=[cables, effector, exits]))
+        self.marker_pub.publish(markers(self.robot, self.plant.position[0], self.frame_id,
+                                        self.get_clock().now().to_msg()))
 
     def _publish_diagnostics(self) -> None:
-        status = DiagnosticStatus(level=DiagnosticStatus.OK, name="cdpr/sim_node",
-                                  message="running", hardware_id=self.robot.name)
-        counts = self.stepper.counts
-        if counts.rejected or counts.gaps:
-            status.level = DiagnosticStatus.WARN
-            status.message = "rejected commands or gaps"
-        values = dict(counts.as_dict(), controller=self.last_controller)
+        """The level now (safety.status's rule over ``diagnostics_window``), the holds and the
+        cumulative counts, rejections by reason included."""
+        mono = self._last_diag = time.monotonic()
+        safety = self.safety
+        totals = dict(safety.counts(), gaps=self.stepper.counts.gaps)
+        recent = self.window.update(mono, totals)
+        level, message = level_of(safety.faults(mono), recent)
+        age = safety.watchdog.age(mono)
+        watchdog = ("off" if safety.watchdog.timeout <= 0 else "holding"
+                    if safety.watchdog.holding else "armed" if safety.watchdog.armed
+                    else "waiting for the first command")
+        values: dict[str, Any] = dict(
+            totals, holding=safety.holding, braked=self.stepper.braked,
+            estop=safety.estop.latched, workspace="fault" if safety.guard.tripped else "ok",
+            watchdog=watchdog, command_timeout=safety.watchdog.timeout,
+            last_command_age="none" if age is None else f"{age:.3f}",
+            controller=self.last_controller)
+        values.update({f"recent_{k}": v for k, v in recent.items() if k in
+                       ("commands", "rejected", "clipped", "rate_limited", "gaps")})
+        status = DiagnosticStatus(level=bytes([int(level)]), name="cdpr/sim_node",
+                                  message=message, hardware_id=self.robot.name)
         status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()

@@ -6,23 +6,33 @@ import os
 import random
 import shutil
 import tempfile
+from pathlib import Path
 
 import pytest
 
 # ---------------------------------------------------------------------------------------------
 # DDS isolation (packaging, issue #2)
 #
-# Every test run talks DDS on its own ROS_DOMAIN_ID, discovers only on this host, and logs into
-# a temp dir. This is applied when pytest imports this conftest, i.e. before any test module (and
-# so before rclpy.init anywhere) runs; subprocesses inherit it through os.environ or `ros_env`.
+# Every test run talks DDS on its own ROS_DOMAIN_ID, only on this host (discovery and data: the
+# Fast DDS profile config/fastdds_loopback.xml binds UDP to 127.0.0.1, builtin transports off;
+# issue #11), and logs into a temp dir. This is applied when pytest imports this conftest, i.e.
+# before any test module (and so before rclpy.init anywhere) runs; subprocesses inherit it
+# through os.environ or `ros_env`.
 # ---------------------------------------------------------------------------------------------
 
 _ROS_TMP = tempfile.mkdtemp(prefix='cdpr-ros-test-')
+FASTDDS_PROFILE = Path(__file__).resolve().parents[1] / 'config' / 'fastdds_loopback.xml'
+if not FASTDDS_PROFILE.is_file():  # without it Fast DDS would use every interface
+    raise RuntimeError(f'DDS loopback profile missing: {FASTDDS_PROFILE}')
 ROS_ISOLATION_ENV = {
     # 1..100: inside the range whose ports don't collide on Linux; random per session, so two
     # runs on one machine (CI beside a developer) don't hear each other.
     'ROS_DOMAIN_ID': str(random.SystemRandom().randint(1, 100)),
-    'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST',
+    # SYSTEM_DEFAULT: the profile alone decides. LOCALHOST would make rmw_fastrtps add UDP
+    # sockets on every interface beside the profile's 127.0.0.1 ones (seen with `ss -uanp`).
+    'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SYSTEM_DEFAULT',
+    'FASTRTPS_DEFAULT_PROFILES_FILE': str(FASTDDS_PROFILE),  # the Fast DDS 2.x (Jazzy) name
+    'FASTDDS_DEFAULT_PROFILES_FILE': str(FASTDDS_PROFILE),  # its Fast DDS 3.x name
     'ROS_STATIC_PEERS': '',
     'RMW_IMPLEMENTATION': 'rmw_fastrtps_cpp',
     'ROS_HOME': os.path.join(_ROS_TMP, 'ros_home'),

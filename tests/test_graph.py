@@ -174,9 +174,12 @@ def test_malformed_commands_never_reach_the_plant(graph, client):
     wait_until(lambda: pub.get_subscription_count() > 0 and len(states) > 0, 30, "sim", graph)
     bad = [[float("nan"), 1.0, 1.0, 1.0], [1.0, float("inf"), 1.0, 1.0], [1.0, 2.0, 3.0],
            [1.0] * 5, []]
-    for tensions in bad:
-        pub.publish(CableForces(tensions=tensions, controller="fuzz"))
-    pub.publish(CableForces(tensions=[20.0, -3.0, 5.0, 5.0], controller="fuzz"))
+    # fresh stamps (a stale one is rejected, #11); the last is clipped: it is within sim_node's
+    # clip_tolerance of 0.01 N (further out is rejected, #11)
+    for tensions in [*bad, [15.005, -0.005, 5.0, 5.0]]:
+        msg = CableForces(tensions=tensions, controller="fuzz")
+        msg.header.stamp = client.node.get_clock().now().to_msg()
+        pub.publish(msg)
     wait_until(lambda: sim_counts(diags).get("rejected") == "5", 10, "5 rejections", graph)
     assert sim_counts(diags)["clipped"] == "1"
     count = len(states)
@@ -198,11 +201,11 @@ def test_runtime_controller_swap(graph, client):
                                     "expected_command_period": 0.1})
     node(graph, "trajectory_publisher", params={"trajectory": "hold", "goal": CIRCLE_START})
     node(graph, "pid_controller", params={"output_topic": "cdpr/pid/cable_forces"})
-    trpo_zip = str(policies_dir() / "trpo.zip")
+    trpo_file = str(policies_dir() / "trpo.policy.json")  # by path: the exported file
     for name in ("trpo", "trpo_b"):
         node(graph, "policy_controller", node_name=name,
              params={"output_topic": f"cdpr/{name}/cable_forces", "controller_name": name,
-                     "policy": trpo_zip})
+                     "policy": trpo_file})
     node(graph, "command_arbiter", params={"controllers": ["pid", "trpo", "trpo_b"],
                                            "active_controller": "pid"})
     own = {name: client.collect(CableForces, f"cdpr/{name}/cable_forces", DEEP)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import yaml
 
 from cdpr_ros.model.kinematics import (
     cable_force,
@@ -36,16 +37,38 @@ def test_eight_cable_description_loads():
     assert jacobian(robot.anchors, np.array([0.1, 0.0, 1.0])).shape == (8, 3)
 
 
-@pytest.mark.parametrize("bad, match", [
+FULL = {"anchors": A.tolist(), "mass": 1.0, "tension_min": 0.0, "tension_max": 15.0,
+        "max_speed": 2.0, "workspace": {"min": [-1, -1, 0.15], "max": [1, 1, 3]}}
+
+
+@pytest.mark.parametrize("change, match", [
     ({"anchors": [[0, 0]]}, "anchors"),
-    ({"anchors": [[0, 0, 3]], "mass": -1}, "mass"),
-    ({"anchors": [[0, 0, 3]], "tension_min": 5, "tension_max": 1}, "tension"),
-    ({"anchors": [[0, 0, 3]], "colour": "red"}, "unknown keys"),
-    ({"anchors": [[0, 0, 3]], "workspace": {"min": [1, 1, 1], "max": [0, 0, 0]}}, "below"),
+    ({"mass": -1}, "mass"),
+    ({"mass": "heavy"}, "'mass' must be a number"),
+    ({"tension_min": 5, "tension_max": 1}, "tension"),
+    ({"colour": "red"}, "unknown keys"),
+    ({"workspace": {"min": [1, 1, 1], "max": [0, 0, 0]}}, "below"),
 ])
-def test_bad_descriptions_are_rejected(bad, match):
+def test_bad_descriptions_are_rejected(change, match):
+    RobotDescription.from_dict(FULL)  # the base is valid
     with pytest.raises(ValueError, match=match):
-        RobotDescription.from_dict(bad)
+        RobotDescription.from_dict({**FULL, **change})
+
+
+@pytest.mark.parametrize("field", ["anchors", "mass", "tension_min", "tension_max", "max_speed",
+                                   "workspace"])
+def test_required_fields_have_no_silent_default(field, tmp_path):
+    """A robot YAML without a limit is refused, naming the field and the file (issue #11:
+    it used to start with 15 N / 1 kg / a [-1, 1]^3 box)."""
+    data = {k: v for k, v in FULL.items() if k != field}
+    with pytest.raises(ValueError, match=f"missing required field.*'{field}'"):
+        RobotDescription.from_dict(data)
+    path = tmp_path / "robot_partial.yaml"
+    path.write_text(yaml.safe_dump(data))
+    with pytest.raises(ValueError, match=f"{path}.*'{field}'"):
+        load_robot(path)
+    with pytest.raises(TypeError):
+        RobotDescription(A)  # type: ignore[call-arg]  # no defaults in Python either
 
 
 def test_bad_robot_files_give_clear_errors(tmp_path):
@@ -131,6 +154,7 @@ def test_target_box_is_the_workspace_unless_given():
     robot = load_robot()
     assert robot.target_bounds is not None  # the paper's target box, from the YAML
     np.testing.assert_array_equal(robot.target_box.low, robot.target_bounds.low)
-    plain = RobotDescription(A)
+    plain = RobotDescription(A, mass=1.0, tension_min=0.0, tension_max=15.0, max_speed=2.0,
+                             workspace=robot.workspace)
     assert plain.target_bounds is None and plain.target_box is plain.workspace
     assert plain.to_dict()["target_bounds"] == plain.to_dict()["workspace"]

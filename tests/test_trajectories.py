@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from cdpr_ros.model.robot import load_robot
+from cdpr_ros.reference.path_check import reference_error
 from cdpr_ros.reference.trajectories import make_timed, waypoints
 
 
@@ -81,3 +83,57 @@ def test_point_to_point_and_hold():
     assert not hold.sample(0.5).final and hold.sample(1.0).final
     with pytest.raises(ValueError, match="unknown trajectory"):
         make_timed("zigzag")
+
+
+# ------------------------------------------------------------------ workspace check (issue #11)
+WORKSPACE = load_robot("cdpr4").workspace
+BOUNDS = "x [-1.004, 1.004], y [-1.254, 1.254], z [0.15, 3.07] m"
+
+
+@pytest.mark.parametrize("name", ["circle", "spiral1", "spiral2"])
+def test_paper_shapes_stay_in_the_workspace(name):
+    timed = make_timed(name)
+    assert reference_error(timed, None, WORKSPACE, name) is None
+    assert reference_error(timed, waypoints(name), WORKSPACE, name) is None
+
+
+def test_every_point_of_the_path_is_checked_not_only_the_centre():
+    """Centre inside, rim outside: refused (x reaches 0.2 + 0.9 = 1.1 > 1.004)."""
+    timed = make_timed("circle", centre=(0.2, 0.0, 1.0), radius=0.9)
+    assert WORKSPACE.contains(np.array([0.2, 0.0, 1.0]))
+    reason = reference_error(timed, None, WORKSPACE, "circle (centre, radius)")
+    assert reason is not None and "circle (centre, radius) leaves the workspace" in reason
+    assert BOUNDS in reason and "x [-0.7, 1.1]" in reason
+    # a spiral whose outer ring only (second segment) leaves: x reaches 0.15 * 2 pi = 0.94 + 0.1
+    assert reference_error(make_timed("spiral1", centre=(0.1, 0.0, 1.0)), None, WORKSPACE,
+                           "s") is not None
+    assert reference_error(make_timed("spiral1", centre=(0.05, 0.0, 1.0)), None, WORKSPACE,
+                           "s") is None
+
+
+def test_the_issues_references_are_refused():
+    far = make_timed("circle", centre=(5.0, 5.0, 5.0), radius=1.9)
+    assert "leaves the workspace" in reference_error(far, None, WORKSPACE, "c")
+    assert reference_error(far, waypoints("circle", None, (5.0, 5.0, 5.0), 1.9), WORKSPACE,
+                           "c") is not None
+    low = make_timed("point", start=np.array([0.0, 0.0, 1.0]), goal=np.array([0.0, 0.0, -2.0]))
+    reason = reference_error(low, None, WORKSPACE, "point")
+    assert reason is not None and "[0.0, 0.0, -2.0]" in reason and BOUNDS in reason
+    hold = make_timed("hold", goal=np.array([0.0, 0.0, -2.0]))
+    assert reference_error(hold, None, WORKSPACE, "hold") is not None
+
+
+def test_point_to_point_back_into_the_workspace_is_allowed():
+    """The robot is outside (held below the floor): the way back in is not refused; a goal
+    outside is, whatever the start."""
+    back = make_timed("point", start=np.array([0.0, 0.0, 0.1]), goal=np.array([0.0, 0.0, 1.0]))
+    assert reference_error(back, None, WORKSPACE, "p") is None
+    still = make_timed("point", start=np.array([0.0, 0.0, 0.1]), goal=np.array([0, 0, 0.12]))
+    assert reference_error(still, None, WORKSPACE, "p") is not None
+
+
+def test_waypoint_lists_are_checked_at_every_waypoint():
+    pts = waypoints("circle")
+    pts[7] = [0.0, 0.0, 3.5]
+    reason = reference_error(make_timed("circle"), pts, WORKSPACE, "w")
+    assert reason is not None and "1 of 20 path points" in reason and "[0.0, 0.0, 3.5]" in reason

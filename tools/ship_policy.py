@@ -1,4 +1,6 @@
-"""Copy a trained policy (zip + manifest entry) from a training output folder into policies/.
+"""Copy a trained policy (zip + manifest entry) from a training output folder into policies/,
+then export it to the pickle-free format the nodes run (``<name>.npz`` + ``<name>.policy.json``,
+listed with their sha256 in the manifest).
 
     .venv/bin/python tools/ship_policy.py runs/policies_v2 ppo
 """
@@ -9,6 +11,7 @@ import shutil
 import sys
 from pathlib import Path
 
+from cdpr_ros.control.policy_export import export_policy
 from cdpr_ros.paths import policies_dir
 from cdpr_ros.rl.manifest import read_manifest, sha256_mismatch, write_manifest
 
@@ -29,9 +32,11 @@ def main(argv: list[str]) -> int:
     target = policies_dir()
     shutil.copy2(source / entry["file"], target / entry["file"])
     data = read_manifest(target)
-    data["policies"][name] = entry
+    data["policies"][name] = {k: v for k, v in entry.items() if k != "export"}
     write_manifest(target, data)
-    print(f"shipped {name} -> {target / entry['file']}")
+    export = export_policy(name, target)
+    print(f"shipped {name} -> {target / entry['file']}, exported {export['spec']} + "
+          f"{export['weights']}")
     return 0
 
 

@@ -1,10 +1,14 @@
-"""RL policy controller: a stable-baselines3 / sb3-contrib model as a :class:`Controller`.
+"""RL policy controller: a trained policy as a :class:`Controller`.
 
-Loading goes through the policy manifest (``policies/manifest.json``): a zip whose sha256 or
-spaces do not match its entry is refused. Inference in the control loop does not use SB3's
-``predict()``: :class:`FastPolicy` copies the deterministic actor (its Linear layers and
-activations) into numpy and evaluates it directly, with the same clipping / arg-max that
-``predict(deterministic=True)`` applies (equality is tested).
+Two sources, one inference path (:class:`~cdpr_ros.control.network.PolicyNetwork`, numpy):
+
+- :meth:`PolicyController.from_file`: the pickle-free export
+  (:mod:`cdpr_ros.control.policy_file`), the only one the nodes load;
+- :meth:`PolicyController.from_name`: the stable-baselines3 / sb3-contrib zip, which unpickles
+  code and is for training and offline evaluation only. Loading goes through the policy
+  manifest (``policies/manifest.json``): a zip whose sha256 or spaces do not match its entry
+  is refused. :class:`FastPolicy` copies the deterministic actor into numpy, with the same
+  clipping / arg-max that ``predict(deterministic=True)`` applies (equality is tested).
 """
 
 from __future__ import annotations
@@ -16,6 +20,8 @@ from typing import Any
 import numpy as np
 
 from cdpr_ros.control.base import Setpoint, State
+from cdpr_ros.control.network import PolicyNetwork
+from cdpr_ros.control.policy_file import load_policy_file
 from cdpr_ros.model.robot import RobotDescription
 from cdpr_ros.paths import policies_dir
 from cdpr_ros.rl.algorithms import algorithm_class
@@ -75,77 +81,72 @@ def config_from_entry(entry: dict) -> TaskConfig:
     return TaskConfig(**env)
 
 
-class FastPolicy:
-    """The deterministic actor of an SB3 model as numpy matrix products (float32)."""
+class FastPolicy(PolicyNetwork):
+    """The deterministic actor of an SB3 model as a :class:`PolicyNetwork` (float32)."""
 
     def __init__(self, model: Any) -> None:
         import gymnasium as gym
         import torch
 
         policy = model.policy
-        self.layers: list[tuple[np.ndarray, np.ndarray]] = []
-        self.activations: list[str | None] = []
-        self.discrete: np.ndarray | None = None  # levels per action of a MultiDiscrete space
-        self.low = self.high = np.zeros(0, dtype=np.float32)  # bounds of a Box space
+        layers: list[tuple[np.ndarray, np.ndarray]] = []
+        activations: list[str | None] = []
         if hasattr(policy, "actor") and hasattr(policy.actor, "mu"):  # TD3 / DDPG
             modules = list(policy.actor.mu)
-            self.squash = True
+            head = "squash"
         else:  # ActorCriticPolicy (PPO, TRPO)
             modules = list(policy.mlp_extractor.policy_net) + [policy.action_net]
-            self.squash = False
+            head = "clip"
         for module in modules:
             if isinstance(module, torch.nn.Linear):
-                self.layers.append((module.weight.detach().numpy().T.astype(np.float32).copy(),
-                                    module.bias.detach().numpy().astype(np.float32).copy()))
-                self.activations.append(None)
-            elif isinstance(module, torch.nn.Tanh):
-                self.activations[-1] = "tanh"
-            elif isinstance(module, torch.nn.ReLU):
-                self.activations[-1] = "relu"
+                layers.append((module.weight.detach().numpy().T.astype(np.float32).copy(),
+                               module.bias.detach().numpy().astype(np.float32).copy()))
+                activations.append(None)
+            elif isinstance(module, torch.nn.Tanh) and activations:
+                activations[-1] = "tanh"
+            elif isinstance(module, torch.nn.ReLU) and activations:
+                activations[-1] = "relu"
             else:
                 raise PolicyError(f"unsupported layer in policy: {module}")
         space = model.action_space
         if isinstance(space, gym.spaces.MultiDiscrete):
-            self.discrete = space.nvec.astype(np.int64)
+            super().__init__(layers, activations, "argmax", nvec=space.nvec)
         else:
-            self.low, self.high = space.low.astype(np.float32), space.high.astype(np.float32)
-
-    def __call__(self, obs: np.ndarray) -> np.ndarray:
-        x = np.asarray(obs, dtype=np.float32)
-        for (w, b), act in zip(self.layers, self.activations, strict=True):
-            x = x @ w + b
-            if act == "tanh":
-                x = np.tanh(x)
-            elif act == "relu":
-                x = np.maximum(x, 0.0)
-        if self.discrete is not None:
-            splits = np.split(x, np.cumsum(self.discrete)[:-1], axis=-1)
-            return np.stack([s.argmax(axis=-1) for s in splits], axis=-1)
-        if self.squash:  # TD3 / DDPG actors end in tanh; predict() un-scales to the space
-            return self.low + 0.5 * (x + 1.0) * (self.high - self.low)
-        return np.clip(x, self.low, self.high)
+            super().__init__(layers, activations, head, low=space.low, high=space.high)
 
 
 class PolicyController:
-    """Tensions from an RL policy, observation built exactly as the env builds it."""
+    """Tensions from an RL policy, observation built exactly as the env builds it.
 
-    def __init__(self, robot: RobotDescription, model: Any, config: TaskConfig,
-                 name: str = "policy") -> None:
+    ``network`` is the whole inference path; ``model`` (the SB3 object) is kept only when the
+    policy came from a zip (offline tools), never for an exported file.
+    """
+
+    def __init__(self, robot: RobotDescription, network: PolicyNetwork, config: TaskConfig,
+                 name: str = "policy", model: Any = None) -> None:
         self.robot = robot
+        self.fast = network
         self.model = model
         self.config = config
         self.name = name
-        self.fast = FastPolicy(model)
-        expected = model.observation_space.shape[0]
-        if expected != config.obs_dim:
-            raise PolicyError(f"policy expects {expected}-D observations, the task gives "
-                              f"{config.obs_dim}-D")
+        if network.input_dim != config.obs_dim:
+            raise PolicyError(f"policy expects {network.input_dim}-D observations, the task "
+                              f"gives {config.obs_dim}-D")
 
     @classmethod
     def from_name(cls, robot: RobotDescription, name_or_path: str,
                   directory: Path | None = None) -> PolicyController:
+        """From the SB3 zip (unpickles it: training and offline evaluation only)."""
         model, entry = load_policy(name_or_path, directory)
-        return cls(robot, model, config_from_entry(entry), name=entry["name"])
+        return cls(robot, FastPolicy(model), config_from_entry(entry), name=entry["name"],
+                   model=model)
+
+    @classmethod
+    def from_file(cls, robot: RobotDescription, name_or_path: str,
+                  trusted_manifest: Path | None = None) -> PolicyController:
+        """From the pickle-free export, listed in the package's or the trusted manifest."""
+        loaded = load_policy_file(name_or_path, trusted_manifest)
+        return cls(robot, loaded.network, loaded.config, name=loaded.name)
 
     def reset(self) -> None:
         pass

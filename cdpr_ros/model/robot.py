@@ -39,19 +39,31 @@ class Box:
         return float(np.linalg.norm(self.high - self.low))
 
 
+# Fields a robot YAML must give: the geometry, the load and the actuator and position limits
+# are what keep the real robot safe, so none of them has a default (issue #11). The rest have
+# stated defaults (gravity 9.81, drum/pulley radii of the paper's servos, names).
+REQUIRED_FIELDS: tuple[str, ...] = (
+    "anchors", "mass", "tension_min", "tension_max", "max_speed", "workspace",
+)
+
+
 @dataclass(frozen=True)
 class RobotDescription:
-    """A point-mass CDPR: cable exit points, mass, gravity and tension limits (SI units)."""
+    """A point-mass CDPR: cable exit points, mass, gravity and tension limits (SI units).
+
+    ``mass``, ``tension_min``, ``tension_max``, ``max_speed`` and ``workspace`` are required
+    (keyword-only): a robot description never falls back to made-up limits.
+    """
 
     anchors: np.ndarray
-    mass: float = 1.0
+    mass: float = field(kw_only=True)
+    tension_min: float = field(kw_only=True)
+    tension_max: float = field(kw_only=True)
+    max_speed: float = field(kw_only=True)
+    workspace: Box = field(kw_only=True)
     gravity: float = 9.81
-    tension_min: float = 0.0
-    tension_max: float = 15.0
     drum_radius: float = 0.05
     pulley_radius: float = 0.025
-    max_speed: float = 2.0
-    workspace: Box = field(default_factory=lambda: Box(np.full(3, -1.0), np.full(3, 1.0)))
     target_bounds: Box | None = None  # None: the workspace (target_box)
     name: str = "cdpr"
     frame_id: str = "world"
@@ -74,6 +86,8 @@ class RobotDescription:
             )
         if not self.max_speed > 0:
             raise ValueError(f"max_speed must be positive, got {self.max_speed}")
+        if not isinstance(self.workspace, Box):
+            raise ValueError(f"workspace must be a Box, got {type(self.workspace).__name__}")
 
     @property
     def target_box(self) -> Box:
@@ -97,8 +111,10 @@ class RobotDescription:
         unknown = set(data) - known
         if unknown:
             raise ValueError(f"unknown keys in robot description: {sorted(unknown)}")
-        if "anchors" not in data:
-            raise ValueError("robot description needs 'anchors'")
+        missing = [key for key in REQUIRED_FIELDS if data.get(key) is None]
+        if missing:
+            raise ValueError(f"missing required field(s) {missing} (required: "
+                             f"{', '.join(REQUIRED_FIELDS)})")
         kwargs = dict(data)
         for key in ("workspace", "target_bounds"):
             if key in kwargs and kwargs[key] is not None:
@@ -109,7 +125,10 @@ class RobotDescription:
         for key in ("mass", "gravity", "tension_min", "tension_max", "drum_radius",
                     "pulley_radius", "max_speed"):
             if key in kwargs:
-                kwargs[key] = float(kwargs[key])
+                value = kwargs[key]
+                if isinstance(value, bool) or not isinstance(value, (int, float)):
+                    raise ValueError(f"'{key}' must be a number, got {value!r}")
+                kwargs[key] = float(value)
         return cls(**kwargs)
 
     def to_dict(self) -> dict:

@@ -10,6 +10,10 @@ time line, monotonic wall seconds for arrival gaps and waiting).
 * :class:`LockstepStepper`: the simulation time advances exactly one step when the command for
   the current stamp arrives, or when no command came within the timeout (the held command is
   reused and a gap counted); until the first step it asks again for the first state.
+
+Both can be braked (:meth:`_Stepper.brake`): the safety layer's hold. Cable lengths locked:
+the end effector stays where it is, velocity zeroed; time goes on. The next command applied
+releases the brakes.
 """
 
 from __future__ import annotations
@@ -57,6 +61,14 @@ class _Stepper:
         self.plant = plant
         self.counts = Counts()
         self.command = np.zeros(plant.robot.n_cables)
+        self.braked = False
+
+    def brake(self, at: np.ndarray | None = None) -> None:
+        """Hold the end effector still (at ``at`` if given, else where it is)."""
+        if at is not None:
+            self.plant.position[0] = at
+        self.plant.velocity[:] = 0.0
+        self.braked = True
 
     def check(self, tensions: Sequence[float]) -> Checked:
         """Reject a command of the wrong length or with a non-finite value; clip the rest."""
@@ -74,6 +86,7 @@ class _Stepper:
         """Put the end effector at ``position`` at rest, with no command held."""
         self.plant.reset(np.asarray(position, dtype=np.float64)[None])
         self.command = np.zeros(self.plant.robot.n_cables)
+        self.braked = False
 
 
 class RealTimeStepper(_Stepper):
@@ -141,7 +154,8 @@ class LockstepStepper(_Stepper):
         self._waiting_since = wall_s
 
     def _advance(self, wall_s: float) -> None:
-        self.plant.step(self.command[None], self.step_ns * 1e-9)
+        if not self.braked:
+            self.plant.step(self.command[None], self.step_ns * 1e-9)
         self.sim_ns += self.step_ns
         self.started = True
         self._waiting_since = wall_s
@@ -151,6 +165,7 @@ class LockstepStepper(_Stepper):
         if stamp_ns != self.sim_ns:
             return False
         self.command = tensions
+        self.braked = False
         self._advance(wall_s)
         return True
 

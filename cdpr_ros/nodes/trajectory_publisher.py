@@ -21,6 +21,8 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
 
+from cdpr_ros.model.robot import DEFAULT_ROBOT, RobotDescription, load_robot
+from cdpr_ros.reference.path_check import reference_error
 from cdpr_ros.reference.trajectories import (
     DEFAULT_CENTRE,
     TRAJECTORIES,
@@ -54,14 +56,18 @@ PARAMETERS = ParameterTable(
     Param("running", True, "publish (start on launch)"),
     Param("sync_to_state", False, "lockstep: one setpoint per new state stamp", read_only=True),
     Param("frame_id", "world", "frame of the setpoints"),
+    Param("robot", DEFAULT_ROBOT, "robot description name or YAML path (its workspace bounds "
+          "every reference)", read_only=True),
 )
 RESTART_ON = {"trajectory", "mode", "period", "ramp", "centre", "radius", "points", "goal"}
 
 
-def reference_of(values: dict[str, Any],
-                 start: np.ndarray) -> tuple[TimedTrajectory, np.ndarray | None]:
+def reference_of(values: dict[str, Any], start: np.ndarray,
+                 robot: RobotDescription | None = None,
+                 ) -> tuple[TimedTrajectory, np.ndarray | None]:
     """The timed reference and, in waypoint mode, the waypoints for these parameter values
-    (``start``: where a point-to-point begins); raises ValueError if they are invalid."""
+    (``start``: where a point-to-point begins); raises ValueError if they are invalid or, with
+    ``robot``, if any point of the published path leaves its workspace."""
     name = str(values["trajectory"])
     centre = tuple(finite_vector(values["centre"], 3, "centre"))
     goal = finite_vector(values["goal"], 3, "goal")
@@ -69,15 +75,36 @@ def reference_of(values: dict[str, Any],
     timed = make_timed(name, period=float(values["period"]) or None,
                        ramp=float(values["ramp"]), centre=centre, radius=radius, start=start,
                        goal=goal)
-    if values["mode"] != "waypoint":
-        return timed, None
-    return timed, waypoint_list(name, timed, int(values["points"]) or None, centre, radius)
+    points = None
+    if values["mode"] == "waypoint":
+        points = waypoint_list(name, timed, int(values["points"]) or None, centre, radius)
+    if robot is not None:
+        reason = reference_error(timed, points, robot.workspace,
+                                 _path_description(values, start, robot))
+        if reason:
+            raise ValueError(reason)
+    return timed, points
+
+
+def _path_description(values: dict[str, Any], start: np.ndarray,
+                      robot: RobotDescription) -> str:
+    """What shapes the path, by parameter name, for the reason of a refusal."""
+    name, mode = values["trajectory"], values["mode"]
+    if name == "point":
+        shaped = f"goal {list(values['goal'])}, from the position {np.round(start, 4).tolist()}"
+    elif name == "hold":
+        shaped = f"goal {list(values['goal'])}"
+    else:
+        radius = float(values["radius"]) or "the paper's"
+        shaped = f"centre {list(values['centre'])}, radius {radius}"
+    return f"trajectory {name!r} ({mode}; parameters {shaped}; robot {robot.name!r})"
 
 
 class TrajectoryPublisher(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("trajectory_publisher", **kwargs)
         self.state: EndEffectorState | None = None
+        self._robots: dict[str, RobotDescription] = {}
         self.values = PARAMETERS.declare(self, validate=lambda _, v: self._reference_error(v))
         self.sync = bool(self.values["sync_to_state"])
         self.running = bool(self.values["running"])
@@ -99,10 +126,17 @@ class TrajectoryPublisher(Node):
             return np.asarray(DEFAULT_CENTRE, dtype=np.float64)
         return xyz(self.state.position)
 
+    def _robot(self, values: dict[str, Any]) -> RobotDescription:
+        """The robot description of ``values['robot']`` (read-only: loaded once)."""
+        key = str(values["robot"])
+        if key not in self._robots:
+            self._robots[key] = load_robot(key)
+        return self._robots[key]
+
     def _reference_error(self, values: dict[str, Any]) -> str | None:
         try:
-            reference_of(values, self._start_position())
-        except (TypeError, ValueError) as exc:
+            reference_of(values, self._start_position(), self._robot(values))
+        except (TypeError, ValueError, FileNotFoundError) as exc:
             return str(exc)
         return None
 

@@ -16,6 +16,7 @@ STATE_TOPIC = "cdpr/state"
 COMMAND_TOPIC = "cdpr/cable_forces"
 SETPOINT_TOPIC = "cdpr/setpoint"
 MARKERS_TOPIC = "cdpr/markers"
+ESTOP_TOPIC = "cdpr/estop"  # std_msgs/Bool: true latches the robot's e-stop (reset: a service)
 
 # State: reliable so lockstep never loses a period; keep-last 5 = 50 ms at 100 Hz, enough for a
 # controller that only wants the newest sample, bounded so a stalled reader never lags.
@@ -31,3 +32,6 @@ SETPOINT_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
 MARKER_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                         history=HistoryPolicy.KEEP_LAST, durability=DurabilityPolicy.VOLATILE)
+# E-stop: reliable, a few deep, so a press in a burst of traffic is never dropped.
+ESTOP_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                       history=HistoryPolicy.KEEP_LAST, durability=DurabilityPolicy.VOLATILE)

@@ -4,9 +4,13 @@ from __future__ import annotations
 
 import os
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from pathlib import Path
 
+import yaml
 from rclpy.node import Node
+
+from cdpr_ros.ros.shutdown import ShutdownGuard
 
 
 def make_executor(kind: str):
@@ -23,25 +27,67 @@ def make_executor(kind: str):
     raise ValueError(f"unknown executor {kind!r}; expected 'events' or 'single'")
 
 
+def params_files(args: Sequence[str]) -> list[str]:
+    """The files given with ``--params-file`` in ``args``."""
+    return [args[i + 1] for i, arg in enumerate(args[:-1]) if arg == "--params-file"]
+
+
+def parameter_source(args: Sequence[str], node_name: str, parameter: str) -> str:
+    """Where ``parameter`` of ``node_name`` was set: ``params file <path>`` (the last file that
+    sets it for this node or for ``/**``), ``-p``, or '' if neither is known."""
+    found = ""
+    for path in params_files(args):
+        try:
+            data = yaml.safe_load(Path(path).read_text())
+        except (OSError, yaml.YAMLError):
+            continue
+        for key, section in (data or {}).items() if isinstance(data, dict) else ():
+            name = str(key).strip("/").rsplit("/", 1)[-1]
+            params = section.get("ros__parameters") if isinstance(section, dict) else None
+            if name in (node_name, "**") and isinstance(params, dict) and parameter in params:
+                found = f"params file {path}"
+    if any(a.startswith(f"{parameter}:=") for a in args):
+        found = found or "-p"
+    return found
+
+
+def parameter_error(exc: Exception, args: Sequence[str], node_name: str) -> str:
+    """rclpy's ParameterException (its text ends with ``: <name>``) with where it was set."""
+    text = str(exc)
+    parameter = text.rsplit(": ", 1)[-1].strip("[]' ")
+    source = parameter_source(args, node_name, parameter)
+    where = f" ({source})" if source else ""
+    files = params_files(args)
+    if not source and files:
+        where = f" (params files: {', '.join(files)})"
+    return f"parameter {parameter!r}{where}: {text.rsplit(': ', 1)[0]}"
+
+
 def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
-    """Init rclpy, spin the node until Ctrl-C / SIGTERM, shut down cleanly.
+    """Init rclpy, spin the node until Ctrl-C / SIGTERM, shut down within a bound.
 
     The executor comes from ``CDPR_EXECUTOR`` (``events`` by default, ``single`` to fall back).
-    rclpy's signal handlers turn SIGINT and SIGTERM into a context shutdown, which ends the loop.
+    rclpy's signal handlers turn SIGINT and SIGTERM into a context shutdown, which ends the loop;
+    from then on :class:`~cdpr_ros.ros.shutdown.ShutdownGuard` bounds the rest: the node's
+    ``close`` first, then the DDS teardown, and a hard exit if that is stuck.
     """
     import rclpy
     from rclpy.exceptions import NameValidationException, ParameterException
     from rclpy.executors import ExternalShutdownException
     from rclpy.impl.implementation_singleton import rclpy_implementation
 
+    argv = sys.argv if args is None else args
     try:
-        rclpy.init(args=sys.argv if args is None else args)
+        rclpy.init(args=argv)
     except rclpy_implementation.RCLError as exc:  # e.g. a malformed --ros-args rule
         print(f"error: {exc}".split(", at ")[0], file=sys.stderr)
         return 2
+    guard = ShutdownGuard(os.path.basename(argv[0]) if argv else "node")
+    guard.watch(rclpy.get_default_context())
     node = None
     try:
         node = factory()
+        guard.name = node.get_name()
         executor = make_executor(os.environ.get("CDPR_EXECUTOR", "events"))
         executor.add_node(node)
         # spin_once in a loop rather than spin(): the EventsExecutor's spin() never returns to
@@ -50,18 +96,21 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except (ValueError, FileNotFoundError, RuntimeError, ParameterException,
-            NameValidationException) as exc:
+    except ParameterException as exc:  # wrong type, out of range, read-only, ...
+        print(f"[{guard.name}] error: {parameter_error(exc, argv, guard.name)}", file=sys.stderr)
+        return 1
+    except (ValueError, FileNotFoundError, RuntimeError, NameValidationException) as exc:
         # Bad parameters or files at start-up: one clear line, no traceback spew.
-        name = node.get_name() if node is not None else os.path.basename(sys.argv[0])
-        print(f"[{name}] error: {exc}", file=sys.stderr)
+        print(f"[{guard.name}] error: {exc}", file=sys.stderr)
         return 1
     finally:
+        guard.arm()
         if node is not None:
             close = getattr(node, "close", None)
-            if close is not None:
-                close()
+            guard.close(close if close is not None else lambda: None)
             node.destroy_node()
+        else:
+            guard.backstops()
         if rclpy.ok():
             rclpy.try_shutdown()
     return 0

@@ -1,0 +1,245 @@
+"""The safety layer at the robot boundary with real processes over real DDS (isolated domain):
+watchdog hold on a killed controller and resume on its restart, 5 kHz floods, e-stop latch and
+reset, stale / future / old / wrong stamps, and the workspace guard (floor)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from builtin_interfaces.msg import Time
+from cdpr_msgs.msg import CableForces, EndEffectorState, TrajectorySetpoint
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Bool
+
+from cdpr_ros.model.robot import load_robot
+from cdpr_ros.orchestration.graph import Graph, GraphClient, NodeProcess, wait_until
+from cdpr_ros.ros.contract import COMMAND_QOS, ESTOP_QOS
+from cdpr_ros.ros.conversions import ns_to_stamp, stamp_to_ns, xyz
+
+pytestmark = pytest.mark.ros
+ROBOT = load_robot()
+START = [0.5, 0.0, 1.0]
+PERIOD = 0.1  # the controllers' 10 Hz
+STATE_RATE = 100.0
+DEEP = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE)
+SIM = {"initial_position": START, "expected_command_period": PERIOD, "marker_rate": 0.0}
+
+FLOOD = r"""
+import json, sys, time
+import rclpy
+from builtin_interfaces.msg import Time
+from cdpr_msgs.msg import CableForces
+from cdpr_ros.ros.contract import COMMAND_QOS, COMMAND_TOPIC
+rclpy.init()
+node = rclpy.create_node("flood")
+pub = node.create_publisher(CableForces, COMMAND_TOPIC, COMMAND_QOS)
+end = time.monotonic() + 10
+while pub.get_subscription_count() == 0 and time.monotonic() < end:
+    time.sleep(0.01)
+sent = []
+for tensions, seconds in json.loads(sys.argv[1]):
+    msg = CableForces(tensions=[float(x) for x in tensions], controller="flood")
+    start, n = time.monotonic(), 0
+    while (now := time.monotonic()) < start + seconds:
+        if n < 5000 * (now - start):
+            ns = time.time_ns()
+            msg.header.stamp = Time(sec=ns // 10**9, nanosec=ns % 10**9)
+            pub.publish(msg)
+            n += 1
+        else:
+            time.sleep(0.0002)
+    sent.append(n / seconds)
+print(json.dumps(sent))
+node.destroy_node()
+rclpy.shutdown()
+"""
+
+
+@pytest.fixture
+def graph(tmp_path, ros_env):
+    with Graph() as g:
+        g.log_dir = tmp_path  # type: ignore[attr-defined]
+        g.env = ros_env  # type: ignore[attr-defined]
+        yield g
+
+
+@pytest.fixture
+def client():
+    with GraphClient() as c:
+        yield c
+
+
+def node(graph, name, **kwargs) -> NodeProcess:
+    return graph.add(NodeProcess(name, env=graph.env, log_dir=graph.log_dir, **kwargs))
+
+
+def sim_status(diags: list) -> tuple[int, dict[str, str]]:
+    """The newest sim_node status: level and values."""
+    for _, msg in reversed(diags):
+        for status in msg.status:
+            if status.name == "cdpr/sim_node":
+                return status.level[0], {kv.key: kv.value for kv in status.values}
+    return -1, {}
+
+
+def stamp_now(offset_s: float = 0.0) -> Time:
+    return ns_to_stamp(time.time_ns() + int(offset_s * 1e9), Time)
+
+
+def held(states: list, since: float) -> list:
+    """States received after ``since`` with zero velocity."""
+    return [(t, m) for t, m in states if t > since and not np.any(xyz(m.velocity))]
+
+
+def test_watchdog_floods_and_estop_with_a_real_controller(graph, client):
+    states = client.collect(EndEffectorState, "cdpr/state", DEEP)
+    # its own client, closed before the floods: this process would take 5 kHz too otherwise
+    watch = GraphClient("command_watch")
+    commands = watch.collect(CableForces, "cdpr/cable_forces", DEEP)
+    setpoints = client.collect(TrajectorySetpoint, "cdpr/setpoint", DEEP)
+    diags = client.collect(DiagnosticArray, "/diagnostics", DEEP)
+    node(graph, "sim_node", params=SIM)
+    pid = node(graph, "pid_controller", params={"control_rate": 1 / PERIOD})
+    node(graph, "trajectory_publisher", params={"trajectory": "circle", "running": False})
+    wait_until(lambda: len(commands) > 10, 60, "the PID driving the sim", graph)
+    assert client.set_parameters("trajectory_publisher", {"running": True}) == [(True, "")]
+    time.sleep(2.5)  # moving on the circle
+
+    # --- kill -9 of the controller: hold within 3 periods, ERROR, restart: tracking resumes
+    assert np.linalg.norm(xyz(states[-1][1].velocity)) > 0.05
+    pid.proc.kill()
+    pid.proc.wait()
+    last_cmd = stamp_to_ns(commands[-1][1].header.stamp)
+    killed_at = time.monotonic()
+    wait_until(lambda: held(states, killed_at), 2, "a held state")
+    first_held = stamp_to_ns(held(states, killed_at)[0][1].header.stamp)
+    hold_s = (first_held - last_cmd) * 1e-9
+    print(f"hold {hold_s:.3f} s after the last command")
+    assert hold_s <= 3 * PERIOD + 0.05  # 2.5 periods + a state tick + delivery on 2 cores
+    wait_until(lambda: sim_status(diags)[0] == DiagnosticStatus.ERROR[0], 2, "ERROR")
+    assert sim_status(diags)[1]["watchdog"] == "holding"
+    time.sleep(0.5)
+    frozen = np.array([xyz(m.position) for _, m in held(states, killed_at)])
+    assert len(frozen) > 40 and np.ptp(frozen, axis=0).max() == 0.0  # locked, not swinging
+    watch.close()
+    pid.start()
+    restarted = time.monotonic()
+
+    def tracking() -> bool:
+        recent = [m for t, m in states if t > time.monotonic() - 0.3]
+        if not recent or not setpoints or held(states, time.monotonic() - 0.3):
+            return False
+        return float(np.linalg.norm(xyz(recent[-1].position)
+                                    - xyz(setpoints[-1][1].position))) < 0.02
+    wait_until(tracking, 30, "tracking after the restart", graph)
+    print(f"tracking again {time.monotonic() - restarted:.1f} s after the restart")
+    wait_until(lambda: sim_status(diags)[0] == DiagnosticStatus.OK[0], 5, "OK again", graph)
+
+    # --- 5 kHz floods of [-1]*4 then NaN beside the real PID
+    before = sim_status(diags)[1]
+    t0 = time.time_ns()
+    flood = subprocess.run(
+        [sys.executable, "-c", FLOOD, json.dumps([[[-1.0] * 4, 3.0], [[float("nan")] * 4, 3.0]])],
+        env=graph.env, capture_output=True, text=True, timeout=40)
+    assert flood.returncode == 0, flood.stderr
+    rates = json.loads(flood.stdout.splitlines()[-1])
+    t1 = time.time_ns()
+    time.sleep(1.2)  # the next diagnostics
+    after = sim_status(diags)[1]
+    window = [m for _, m in states if t0 + 0.5e9 <= stamp_to_ns(m.header.stamp) <= t1 - 0.5e9]
+    state_rate = len(window) / ((t1 - t0) * 1e-9 - 1.0)
+    pid_applied = int(after["commands"]) - int(before["commands"])
+    print(f"flood {rates} Hz: state rate {state_rate:.1f} Hz, PID applied {pid_applied}, "
+          f"rejected {after['rejected_out_of_range']} out of range, "
+          f"{after['rejected_non_finite']} NaN")
+    assert min(rates) > 4000  # the flood really was ~5 kHz
+    assert state_rate >= 0.95 * STATE_RATE
+    z = [xyz(m.position)[2] for m in window]
+    assert min(z) >= ROBOT.workspace.low[2]
+    assert pid_applied >= 0.9 * (t1 - t0) * 1e-9 / PERIOD  # the real PID still applied
+    assert after["watchdog_trips"] == before["watchdog_trips"]  # never starved into a hold
+    assert int(after["rejected_out_of_range"]) > 0 and int(after["rejected_non_finite"]) > 0
+    assert not held(states, time.monotonic() - 0.5)
+
+    # --- e-stop: latched by the topic, a false does nothing, the service; only a reset clears
+    estop = client.publisher(Bool, "cdpr/estop", ESTOP_QOS)
+    wait_until(lambda: estop.get_subscription_count() > 0, 10, "the e-stop subscriber")
+    pressed = time.monotonic()
+    estop.publish(Bool(data=True))
+    wait_until(lambda: sim_status(diags)[1].get("estop") == "True", 2, "e-stop latched")
+    assert sim_status(diags)[0] == DiagnosticStatus.ERROR[0]
+    estop.publish(Bool(data=False))
+    assert client.trigger("/sim_node/estop") == (True, "e-stop already latched")
+    time.sleep(1.0)
+    assert sim_status(diags)[1]["estop"] == "True"
+    frozen = np.array([xyz(m.position) for t, m in states if t > pressed + 0.1])
+    assert len(frozen) > 50 and np.ptp(frozen, axis=0).max() == 0.0  # nothing reached it
+    assert client.trigger("/sim_node/reset_estop") == (True, "cleared: e-stop")
+    wait_until(tracking, 10, "tracking after the reset", graph)
+    graph.check_running()
+
+
+def test_bad_stamps_are_rejected_and_counted_and_the_floor_holds(graph, client):
+    states = client.collect(EndEffectorState, "cdpr/state", DEEP)
+    diags = client.collect(DiagnosticArray, "/diagnostics", DEEP)
+    node(graph, "sim_node", params=SIM)
+    pub = client.publisher(CableForces, "cdpr/cable_forces", COMMAND_QOS)
+    wait_until(lambda: pub.get_subscription_count() > 0 and states, 30, "sim", graph)
+
+    def send(stamp: Time, tensions=(5.0,) * 4) -> None:
+        msg = CableForces(tensions=list(tensions), controller="probe")
+        msg.header.stamp = stamp
+        pub.publish(msg)
+
+    for stamp in (Time(), stamp_now(-3600), stamp_now(3600), stamp_now(-1.0), stamp_now(1.0)):
+        send(stamp)
+    wait_until(lambda: sim_status(diags)[1].get("rejected") == "5", 5, "5 rejections", graph)
+    counts = sim_status(diags)[1]
+    assert (counts["rejected_stale"], counts["rejected_future"], counts["commands"]) == (
+        "3", "2", "0")
+    assert np.all([not np.any(xyz(m.velocity)) for _, m in states])  # still braked
+    send(stamp_now())  # valid: released
+    send(stamp_now(-0.2))  # older than the last applied
+    wait_until(lambda: sim_status(diags)[1].get("rejected_older_than_last") == "1", 5,
+               "the older one rejected", graph)
+    assert sim_status(diags)[1]["commands"] == "1"
+
+    # zero-ish tensions, in range and fresh: it falls to the floor margin and holds there
+    floor = ROBOT.workspace.low[2] - 0.1
+    end = time.monotonic() + 2.0
+    while time.monotonic() < end:
+        send(stamp_now(), (0.01,) * 4)
+        time.sleep(0.02)
+    wait_until(lambda: sim_status(diags)[1].get("workspace") == "fault", 2, "workspace fault",
+               graph)
+    assert sim_status(diags)[0] == DiagnosticStatus.ERROR[0]
+    z = np.array([xyz(m.position)[2] for _, m in states])
+    assert z.min() >= floor - 1e-12 and z[-1] == pytest.approx(floor, abs=1e-12)
+    assert not np.any(xyz(states[-1][1].velocity))
+    ok, message = client.trigger("/sim_node/reset")
+    assert ok
+    wait_until(lambda: np.allclose(xyz(states[-1][1].position), START), 2, "back at the start")
+    assert sim_status(diags)[1]["workspace"] == "ok"
+
+
+def test_lockstep_wrong_stamps_are_not_accepted_commands(graph, client):
+    diags = client.collect(DiagnosticArray, "/diagnostics", DEEP)
+    node(graph, "sim_node", params=dict(SIM, lockstep=True, lockstep_timeout=30.0))
+    pub = client.publisher(CableForces, "cdpr/cable_forces", DEEP)
+    wait_until(lambda: pub.get_subscription_count() > 0, 30, "sim", graph)
+    time.sleep(1.0)  # our writer sees the match before the sim's reader does: give it time
+    for k in range(20):
+        msg = CableForces(tensions=[5.0] * 4, controller="probe")
+        msg.header.stamp = ns_to_stamp((k + 1) * 10**8, Time)  # the sim waits for stamp 0
+        pub.publish(msg)
+        time.sleep(0.01)  # not a burst: the sim's keep-last 10 would drop some
+    wait_until(lambda: sim_status(diags)[1].get("rejected_wrong_stamp") == "20", 5,
+               "20 wrong stamps", graph)
+    assert sim_status(diags)[1]["commands"] == "0"
+    assert sim_status(diags)[1]["watchdog"] == "off"
