@@ -56,3 +56,24 @@ def ros_env(_ros_isolation) -> dict[str, str]:
     env = dict(os.environ)
     env.update(_ros_isolation)
     return env
+
+
+@pytest.fixture
+def graph(tmp_path, ros_env):
+    """A Graph of node processes (stopped at the end) that logs into the test's tmp dir and
+    runs its nodes in the isolated ROS environment (``graph.env``, ``graph.log_dir``)."""
+    from cdpr_ros.orchestration.graph import Graph
+
+    with Graph() as g:
+        g.log_dir = tmp_path  # type: ignore[attr-defined]
+        g.env = ros_env  # type: ignore[attr-defined]
+        yield g
+
+
+@pytest.fixture
+def client():
+    """A GraphClient: an rclpy node in a private context to observe and steer the graph."""
+    from cdpr_ros.orchestration.graph import GraphClient
+
+    with GraphClient() as c:
+        yield c

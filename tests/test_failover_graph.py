@@ -21,7 +21,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 
 from cdpr_ros.nodes.command_arbiter import DIAGNOSTIC_NAME, check_period
-from cdpr_ros.orchestration.graph import Graph, GraphClient, NodeProcess, wait_until
+from cdpr_ros.orchestration.graph import NodeProcess, wait_until
 from cdpr_ros.ros.contract import SETPOINT_QOS
 from cdpr_ros.ros.conversions import stamp_to_ns, xyz
 
@@ -31,20 +31,6 @@ START = [0.5, 0.0, 1.0]  # where the default circle starts
 MAX_AGE = 0.5
 # Scheduling and DDS delivery on a loaded 2-core machine, on top of the rule's own bound.
 SLACK = 0.35
-
-
-@pytest.fixture
-def graph(tmp_path, ros_env):
-    with Graph() as g:
-        g.log_dir = tmp_path  # type: ignore[attr-defined]
-        g.env = ros_env  # type: ignore[attr-defined]
-        yield g
-
-
-@pytest.fixture
-def client():
-    with GraphClient() as c:
-        yield c
 
 
 def pid(graph, name: str) -> NodeProcess:

@@ -17,7 +17,7 @@ from cdpr_ros.control.gains import load_gains
 from cdpr_ros.control.pid import PIDController
 from cdpr_ros.evaluation.protocols import run_timed
 from cdpr_ros.model.robot import load_robot
-from cdpr_ros.orchestration.graph import Graph, GraphClient, NodeProcess, wait_until
+from cdpr_ros.orchestration.graph import NodeProcess, wait_until
 from cdpr_ros.paths import config_dir, policies_dir
 from cdpr_ros.reference.trajectories import make_timed
 from cdpr_ros.ros.conversions import stamp_to_ns, xyz
@@ -26,20 +26,6 @@ pytestmark = pytest.mark.ros
 ROBOT = load_robot()
 CIRCLE_START = [0.5, 0.0, 1.0]
 DEEP = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE)  # the test drops nothing
-
-
-@pytest.fixture
-def graph(tmp_path, ros_env):
-    with Graph() as g:
-        g.log_dir = tmp_path  # type: ignore[attr-defined]
-        g.env = ros_env  # type: ignore[attr-defined]
-        yield g
-
-
-@pytest.fixture
-def client():
-    with GraphClient() as c:
-        yield c
 
 
 def node(graph, name, **kwargs) -> NodeProcess:

@@ -250,16 +250,6 @@ def test_changed_file_is_refused_by_sha(tmp_path):
 
 
 # ------------------------------------------------------------------------ the node, for real
-@pytest.fixture
-def graph(tmp_path, ros_env):
-    from cdpr_ros.orchestration.graph import Graph
-
-    with Graph() as g:
-        g.log_dir = tmp_path  # type: ignore[attr-defined]
-        g.env = ros_env  # type: ignore[attr-defined]
-        yield g
-
-
 def start(graph, name, **params):
     from cdpr_ros.orchestration.graph import NodeProcess
 

@@ -18,7 +18,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Bool
 
 from cdpr_ros.model.robot import load_robot
-from cdpr_ros.orchestration.graph import Graph, GraphClient, NodeProcess, wait_until
+from cdpr_ros.orchestration.graph import GraphClient, NodeProcess, wait_until
 from cdpr_ros.ros.contract import COMMAND_QOS, ESTOP_QOS
 from cdpr_ros.ros.conversions import ns_to_stamp, stamp_to_ns, xyz
 
@@ -59,20 +59,6 @@ print(json.dumps(sent))
 node.destroy_node()
 rclpy.shutdown()
 """
-
-
-@pytest.fixture
-def graph(tmp_path, ros_env):
-    with Graph() as g:
-        g.log_dir = tmp_path  # type: ignore[attr-defined]
-        g.env = ros_env  # type: ignore[attr-defined]
-        yield g
-
-
-@pytest.fixture
-def client():
-    with GraphClient() as c:
-        yield c
 
 
 def node(graph, name, **kwargs) -> NodeProcess:
