@@ -90,8 +90,11 @@ def relist(manifest: Path, name: str = "mine") -> None:
 @pytest.mark.parametrize("name", SHIPPED)
 def test_export_equals_predict_and_the_zip_path(name):
     """4096 observations (task resets and uniform over the observation box): the export
-    gives SB3's deterministic predict() within 1e-6 (discrete: the same levels), and exactly
-    FastPolicy's output, so offline figures computed from the zip hold for the export."""
+    gives SB3's deterministic predict() within float32 rounding (discrete: the same levels),
+    and exactly FastPolicy's output, so offline figures computed from the zip hold for the
+    export. The rounding: numpy's and torch's float32 matrix products sum in different orders
+    (different BLAS kernels); with numpy 2.4 the [400, 300] TD3 actors differ by up to 5.5e-5
+    in an action (either is as far from the float64 product), the 64-wide ones by < 1e-6."""
     model, entry = load_policy(name)
     exported = load_policy_file(name)
     space = entry["observation_space"]
@@ -104,7 +107,7 @@ def test_export_equals_predict_and_the_zip_path(name):
     if entry["action_space"]["type"] == "MultiDiscrete":
         np.testing.assert_array_equal(got, want)
     else:
-        np.testing.assert_allclose(got, want, rtol=0, atol=1e-6)
+        np.testing.assert_allclose(got, want, rtol=0, atol=2e-4)
     np.testing.assert_array_equal(got, FastPolicy(model)(obs))
     assert exported.config == config_from_entry(entry)
     assert exported.spec["dt"] == entry["dt"]
