@@ -19,7 +19,7 @@ STAMP_DEPS := $(VENV)/.stamp-deps
 STAMP_DEV := $(VENV)/.stamp-develop
 STAMP_MSGS := $(VENV)/.stamp-msgs
 
-.PHONY: help setup demo test lint pytest bench clean distclean
+.PHONY: help setup demo test lint pytest bench soak clean distclean
 
 help:
 	@echo "make demo   - run the simulated robot graph"
@@ -27,6 +27,7 @@ help:
 	@echo "make setup  - only create/update $(VENV) and build cdpr_msgs"
 	@echo "make lint   - ruff check, mypy on the core (pyproject.toml [tool.mypy])"
 	@echo "make bench  - speed benchmarks (policy inference, env throughput)"
+	@echo "make soak   - 10-minute 500 Hz soak of the graph with the recorder -> results/soak.json"
 	@echo "make clean  - remove build outputs (keeps $(VENV)); distclean also removes $(VENV)"
 
 setup: $(STAMP_DEPS) $(STAMP_DEV) $(STAMP_MSGS)
@@ -64,6 +65,12 @@ demo: setup
 # Speed figures (medians and ratios measured in one run); not part of the tests.
 bench: setup
 	$(VPY) -m bench
+
+# 10 minutes of the graph at 500 Hz with the recorder on: lost commands, rates, RSS growth
+# (results/soak.json, and the soak section of results/reliability.md). DDS kept on this host by
+# bench/soak.py itself, as for the demo. SOAK_ARGS="--duration 60" for a shorter run.
+soak: setup
+	$(VPY) -m bench.soak $(SOAK_ARGS)
 
 lint: $(STAMP_DEPS)
 	$(VENV)/bin/ruff check $(LINT_PATHS)

@@ -7,7 +7,8 @@ command computed from the current state (same stamp) has arrived, or when ``lock
 of wall time passes (the held command is then reused and a gap counted). The rules are
 :mod:`cdpr_ros.model.simulator`'s; this node wires them to topics, timers and parameters.
 
-Safety (:mod:`cdpr_ros.safety`, the same classes a hardware driver uses): every command passes
+Safety (:mod:`cdpr_ros.safety` through :class:`~cdpr_ros.ros.robot_boundary.RobotBoundary`,
+the same boundary ``servo_driver`` has): every command passes
 the acceptance checks (length, stamp age / future / order, or the lockstep step's stamp, finite,
 range with a clip tolerance, optional rate limit); the watchdog holds (brakes) after
 ``command_timeout`` without a valid command and resumes after ``resume_commands`` consecutive
@@ -29,12 +30,9 @@ from typing import Any
 import numpy as np
 from builtin_interfaces.msg import Time
 from cdpr_msgs.msg import CableForces, EndEffectorState
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
-from rclpy.qos import QoSProfile
 from rclpy.timer import Timer
 from rosgraph_msgs.msg import Clock
-from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
@@ -42,37 +40,13 @@ from cdpr_ros.model.dynamics import INTEGRATION_MODES, Plant, Realism
 from cdpr_ros.model.kinematics import cable_lengths
 from cdpr_ros.model.robot import load_robot
 from cdpr_ros.model.simulator import LockstepStepper, RealTimeStepper, Tick
-from cdpr_ros.ros.contract import (
-    COMMAND_QOS,
-    COMMAND_TOPIC,
-    ESTOP_QOS,
-    ESTOP_TOPIC,
-    MARKER_QOS,
-    MARKERS_TOPIC,
-    STATE_QOS,
-    STATE_TOPIC,
-)
+from cdpr_ros.ros import robot_boundary
+from cdpr_ros.ros.contract import MARKER_QOS, MARKERS_TOPIC, STATE_QOS, STATE_TOPIC
 from cdpr_ros.ros.conversions import ns_to_stamp, set_xyz, stamp_to_ns
 from cdpr_ros.ros.params import Param, ParameterTable, finite_vector, period_of
+from cdpr_ros.ros.robot_boundary import RobotBoundary
 from cdpr_ros.ros.runner import run_node
-from cdpr_ros.safety.acceptance import AcceptanceConfig, CommandAcceptance
-from cdpr_ros.safety.status import RecentWindow, level_of
-from cdpr_ros.safety.supervisor import SafetySupervisor
-from cdpr_ros.safety.watchdog import Watchdog
-from cdpr_ros.safety.workspace import WorkspaceGuard
 from sim_node.markers import markers
-
-AUTO_TIMEOUT_PERIODS = 2.5
-"""command_timeout 0 (auto): this many expected command periods (hold within 3 periods)."""
-AUTO_TIMEOUT_S = 0.5
-"""command_timeout 0 (auto) with no expected_command_period."""
-
-# The robot's command reader keeps more than the topic's keep-last 10: a flood from another
-# publisher (thousands a second, rejected at ~10 us each) must not push the real controller's
-# commands out of the queue before they are taken (the watchdog then held the robot).
-COMMAND_READER_QOS = QoSProfile(depth=500, history=COMMAND_QOS.history,
-                                reliability=COMMAND_QOS.reliability,
-                                durability=COMMAND_QOS.durability)
 
 PARAMETERS = ParameterTable(
     Param("robot", "cdpr4",
@@ -98,33 +72,11 @@ PARAMETERS = ParameterTable(
     Param("hold_until_first_command", True,
           "keep the end effector still (drives braked) until the first valid command",
           read_only=True),
-    Param("expected_command_period", 0.0,
-          "real time: count a gap when commands are further apart than 1.5 x this (0 = off)",
-          unit="s", low=0.0, high=10.0),
-    Param("watchdog", True, "real time: hold (brakes) when no valid command came for "
-          "command_timeout (lockstep waits by design: no watchdog)"),
-    Param("command_timeout", 0.0,
-          f"watchdog timeout; 0 = auto: {AUTO_TIMEOUT_PERIODS} x expected_command_period, or "
-          f"{AUTO_TIMEOUT_S} s if that is 0", unit="s", low=0.0, high=60.0),
-    Param("resume_commands", 3, "leave a watchdog hold after this many consecutive valid "
-          "commands, each within command_timeout of the previous", low=1, high=1000),
-    Param("max_command_age", 0.5, "real time: reject a command stamped longer ago than this "
-          "(receiving clock; 0 = off)", unit="s", low=0.0, high=60.0),
-    Param("future_tolerance", 0.05, "real time: reject a command stamped further ahead than "
-          "this", unit="s", low=0.0, high=60.0),
-    Param("clip_tolerance", 0.01, "clip tensions at most this far outside the limits (a "
-          "controller's own clip, rounded); reject beyond", unit="N", low=0.0, high=100.0),
-    Param("tension_rate_limit", 0.0, "bound each tension's change per second of stamp "
-          "(0 = off)", unit="N/s", low=0.0, high=1.0e6),
-    Param("workspace_margin", 0.1, "hold when the end effector leaves the workspace box grown "
-          "by this (the frame and floor)", unit="m", low=0.0, high=1.0, read_only=True),
-    Param("diagnostics_window", 2.0, "diagnostics report what happened within this window",
-          unit="s", low=0.1, high=60.0),
     Param("sensor_noise", 0.0, "position noise std", unit="m", low=0.0, high=0.1),
     Param("actuation_noise", 0.0, "tension noise std", unit="N", low=0.0, high=10.0),
     Param("mass_error", 0.0, "true mass / model mass - 1", low=-0.9, high=10.0,
           read_only=True),
-)
+) + robot_boundary.PARAMETERS
 
 
 def _step_ns(period: float) -> int:
@@ -148,58 +100,44 @@ class SimNode(Node):
             Realism(mass_error=values["mass_error"], sensor_noise=values["sensor_noise"],
                     actuation_noise=values["actuation_noise"]))
         self.plant.reset(self.initial[None])
-        self.last_controller = ""
-
+        self.values = values
         self.state_pub = self.create_publisher(EndEffectorState, STATE_TOPIC, STATE_QOS)
         self.marker_pub = self.create_publisher(MarkerArray, MARKERS_TOPIC, MARKER_QOS)
-        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.values = values
-        self.safety = SafetySupervisor(
-            CommandAcceptance(AcceptanceConfig(
-                self.robot.n_cables, self.robot.tension_min, self.robot.tension_max,
-                values["clip_tolerance"], values["max_command_age"],
-                values["future_tolerance"], values["tension_rate_limit"])),
-            Watchdog(self._command_timeout(values), values["resume_commands"]),
-            WorkspaceGuard(self.robot.workspace, values["workspace_margin"]))
-        self.window = RecentWindow(values["diagnostics_window"])
-        self._last_log = -1e9
-        self.create_subscription(CableForces, COMMAND_TOPIC, self._on_command,
-                                 COMMAND_READER_QOS)
-        self.create_subscription(Bool, ESTOP_TOPIC, self._on_estop_topic, ESTOP_QOS)
-        self.create_service(Trigger, "~/reset", self._on_reset)
-        self.create_service(Trigger, "~/estop", self._on_estop_service)
-        self.create_service(Trigger, "~/reset_estop", self._on_reset_estop)
-        PARAMETERS.bind(self, validate=self._validate, apply=self._apply)
 
-        self._marker_timer: Timer | None = None
-        self._set_marker_rate(values["marker_rate"])
-        self._last_diag = -1e9  # published from the ticks (1 Hz) and at once on events
         self.stepper: LockstepStepper | RealTimeStepper
-        if values["lockstep"]:
-            self.clock_pub = self.create_publisher(Clock, "/clock", 10)
+        lockstep = bool(values["lockstep"])
+        if lockstep:
             self.stepper = LockstepStepper(self.plant, _step_ns(values["control_period"]),
                                            values["lockstep_timeout"], time.monotonic())
-            self._publish_step(self.stepper.sim_ns)
-            self.create_timer(0.005, self._lockstep_tick)
-            how = f"lockstep at {values['control_period']} s"
         else:
             self.stepper = RealTimeStepper(
                 self.plant, self.get_clock().now().nanoseconds,
                 values["hold_until_first_command"], values["expected_command_period"])
-            self._state_timer = self.create_timer(period_of(values["state_rate"]),
-                                                  self._realtime_tick)
+        stepper = self.stepper
+        self.boundary = RobotBoundary(
+            self, self.robot, values, stepper, self._on_accepted, status_name="cdpr/sim_node",
+            lockstep=lockstep,
+            expected_stamp=(lambda: stepper.sim_ns) if lockstep else None,
+            extra_counts=lambda: {"gaps": self.stepper.counts.gaps},
+            before_command=None if lockstep else self._tick_if_due)
+        self.safety = self.boundary.safety
+        self.create_service(Trigger, "~/reset", self._on_reset)
+        PARAMETERS.bind(self, validate=self._validate, apply=self._apply)
+
+        self._marker_timer: Timer | None = None
+        self._set_marker_rate(values["marker_rate"])
+        if lockstep:
+            self.clock_pub = self.create_publisher(Clock, "/clock", 10)
+            self._publish_step(self.stepper.sim_ns)
+            self.create_timer(0.005, self._lockstep_tick)
+            how = f"lockstep at {values['control_period']} s"
+        else:
+            self._state_period = period_of(values["state_rate"])
+            self._last_tick = -1e9
+            self._state_timer = self.create_timer(self._state_period, self._on_state_timer)
             how = f"real time, watchdog {self.safety.watchdog.timeout} s"
         self.get_logger().info(f"{self.robot.name}: {self.robot.n_cables} cables, "
                                f"{values['integration_mode']} physics, {how}")
-
-    def _command_timeout(self, values: dict[str, Any]) -> float:
-        """The watchdog timeout in effect (0 = off): lockstep or ``watchdog`` false: off."""
-        if values["lockstep"] or not values["watchdog"]:
-            return 0.0
-        if values["command_timeout"] > 0:
-            return float(values["command_timeout"])
-        period = values["expected_command_period"]
-        return AUTO_TIMEOUT_PERIODS * period if period > 0 else AUTO_TIMEOUT_S
 
     # -------------------------------------------------------------------- parameters
     def _validate(self, changes: dict[str, Any], values: dict[str, Any]) -> str | None:
@@ -218,15 +156,7 @@ class SimNode(Node):
     def _apply(self, changes: dict[str, Any]) -> None:
         stepper = self.stepper
         self.values.update(changes)
-        self.safety.watchdog.timeout = self._command_timeout(self.values)
-        self.safety.watchdog.resume_after = self.values["resume_commands"]
-        config = self.safety.acceptance.config
-        config.clip_tolerance = self.values["clip_tolerance"]
-        config.max_command_age = self.values["max_command_age"]
-        config.future_tolerance = self.values["future_tolerance"]
-        config.rate_limit = self.values["tension_rate_limit"]
-        if "diagnostics_window" in changes:
-            self.window = RecentWindow(changes["diagnostics_window"])
+        self.boundary.apply_parameters(changes)
         for name, value in changes.items():
             if name == "initial_position":
                 self.initial = np.asarray(value, dtype=np.float64)
@@ -240,6 +170,7 @@ class SimNode(Node):
                 self.plant.realism.actuation_noise = value
             elif isinstance(stepper, RealTimeStepper):
                 if name == "state_rate":
+                    self._state_period = period_of(value)
                     self._state_timer.timer_period_ns = int(1e9 / value)
                     self._state_timer.reset()
                 elif name == "expected_command_period":
@@ -257,98 +188,45 @@ class SimNode(Node):
             self._marker_timer = self.create_timer(1.0 / rate, self._publish_markers)
 
     # ----------------------------------------------------------------------- commands
-    def _on_command(self, msg: CableForces) -> None:
-        """Cheap for a rejected command: no allocation beyond the checks, throttled logging."""
+    def _on_accepted(self, tensions: np.ndarray, msg: CableForces, now_ns: int) -> None:
+        """A command the safety layer passed: from now on (real time) or for this step."""
         stepper = self.stepper
-        lockstep = isinstance(stepper, LockstepStepper)
-        now = self.get_clock().now().nanoseconds
-        tensions = self.safety.on_command(
-            msg.tensions, stamp_to_ns(msg.header.stamp), now, time.monotonic(),
-            stepper.sim_ns if isinstance(stepper, LockstepStepper) else None)
-        self._report_events()
-        if tensions is None:
-            reason = self.safety.last_reason
-            if reason is not None:
-                self._throttled(lambda: f"rejected command from {msg.controller!r}: "
-                                f"{reason.value} ({self.safety.acceptance.counts.rejected[reason]}"
-                                f" so, {self.safety.acceptance.counts.rejected_total} in all)")
-            return
         checked = stepper.check(tensions)  # the plant's own check: passes after acceptance
         assert checked.tensions is not None
-        self.last_controller = msg.controller
-        if lockstep:
-            assert isinstance(stepper, LockstepStepper)
+        if isinstance(stepper, LockstepStepper):
             if stepper.on_command(checked.tensions, stamp_to_ns(msg.header.stamp),
                                   time.monotonic()):
-                self._guard_workspace()
+                self.boundary.guard(self.plant.position[0])
                 self._publish_step(stepper.sim_ns)
         else:
-            assert isinstance(stepper, RealTimeStepper)
-            gap = stepper.on_command(checked.tensions, now, time.monotonic())
-            self._guard_workspace()
+            gap = stepper.on_command(checked.tensions, now_ns, time.monotonic())
+            self.boundary.guard(self.plant.position[0])
             if gap:
-                self._publish_diagnostics()  # a gap is reported at once
+                self.boundary.publish_diagnostics()  # a gap is reported at once
 
-    def _throttled(self, text: Any) -> None:
-        """One warning a second at most; ``text`` is only formatted when it is logged."""
-        mono = time.monotonic()
-        if mono - self._last_log >= 1.0:
-            self._last_log = mono
-            self.get_logger().warning(text())
+    def _on_state_timer(self) -> None:
+        """The state loop's timer; skipped if a command callback ran the tick just before."""
+        if time.monotonic() - self._last_tick >= 0.5 * self._state_period:
+            self._realtime_tick()
 
-    def _report_events(self) -> None:
-        """Each safety event: one log line (ERROR for a hold) and diagnostics at once."""
-        events = self.safety.take_events()
-        for hold, event in events:
-            if hold:
-                self.get_logger().error(event)
-            else:
-                self.get_logger().info(event)
-        if events:
-            if self.safety.holding:
-                self.stepper.brake()
-            self._publish_diagnostics()
-
-    def _guard_workspace(self) -> None:
-        stop = self.safety.check_position(self.plant.position[0])
-        if stop is not None:
-            self.stepper.brake(at=stop)
-            self._report_events()
-
-    def _on_estop_topic(self, msg: Bool) -> None:
-        if msg.data:
-            self.safety.trigger_estop(f"{ESTOP_TOPIC} true")
-            self._report_events()
-
-    def _on_estop_service(self, request: Trigger.Request, response: Trigger.Response):
-        new = self.safety.trigger_estop("~/estop service")
-        self._report_events()
-        response.success = True
-        response.message = "e-stop latched" if new else "e-stop already latched"
-        return response
-
-    def _on_reset_estop(self, request: Trigger.Request, response: Trigger.Response):
-        response.message = f"cleared: {self.safety.reset_faults()}"
-        self._report_events()
-        response.success = True
-        return response
+    def _tick_if_due(self) -> None:
+        """Before each command: the state tick if it is a period late. Under the EventsExecutor
+        a timer waits behind queued command events, so a 5 kHz flood delayed the state by up
+        to 1.8 s; served from here, the state loop runs at its rate whatever the queue holds."""
+        if time.monotonic() - self._last_tick >= self._state_period:
+            self._realtime_tick()
 
     def _realtime_tick(self) -> None:
+        self._last_tick = time.monotonic()
         now = self.get_clock().now().nanoseconds
         assert isinstance(self.stepper, RealTimeStepper)
-        if self.safety.tick(time.monotonic()):
+        if self.boundary.tick():
             self.stepper.integrate_to(now)
-            self._report_events()  # brakes where it is now
+            self.boundary.report_events()  # brakes where it is now
         self.stepper.integrate_to(now)
-        self._guard_workspace()
+        self.boundary.guard(self.plant.position[0])
         self.publish_state(now)
-        self._diagnostics_due()
-
-    def _diagnostics_due(self) -> None:
-        """1 Hz from the tick: in lockstep a separate 1 s timer beside the 5 ms one fired only
-        now and then under the EventsExecutor (2 in 6 s, measured on the code before)."""
-        if time.monotonic() - self._last_diag >= 1.0:
-            self._publish_diagnostics()
+        self.boundary.diagnostics_due()
 
     def _lockstep_tick(self) -> None:
         stepper = self.stepper
@@ -356,15 +234,15 @@ class SimNode(Node):
         waiting_for = stepper.sim_ns
         tick = stepper.tick(time.monotonic())
         if tick is Tick.TIMEOUT:
-            self._guard_workspace()
-            self._publish_diagnostics()  # a gap is reported at once
+            self.boundary.guard(self.plant.position[0])
+            self.boundary.publish_diagnostics()  # a gap is reported at once
             self.get_logger().warning(
                 f"no command for t={waiting_for * 1e-9:.3f} s within "
                 f"{stepper.timeout} s: holding the last one ({stepper.counts.gaps} gaps)",
                 throttle_duration_sec=1.0)
         if tick is not Tick.NOTHING:
             self._publish_step(stepper.sim_ns)
-        self._diagnostics_due()
+        self.boundary.diagnostics_due()
 
     def _publish_step(self, sim_ns: int) -> None:
         """Lockstep: the simulation time on /clock, then the state at it."""
@@ -391,7 +269,7 @@ class SimNode(Node):
             self.safety.events.append((False, "workspace fault cleared by ~/reset"))
         if self.safety.holding:
             self.stepper.brake()
-        self._report_events()
+        self.boundary.report_events()
         response.success = True
         response.message = f"reset to {self.initial.tolist()}" + (
             " (e-stop still latched)" if self.safety.estop.latched else "")
@@ -400,33 +278,6 @@ class SimNode(Node):
     def _publish_markers(self) -> None:
         self.marker_pub.publish(markers(self.robot, self.plant.position[0], self.frame_id,
                                         self.get_clock().now().to_msg()))
-
-    def _publish_diagnostics(self) -> None:
-        """The level now (safety.status's rule over ``diagnostics_window``), the holds and the
-        cumulative counts, rejections by reason included."""
-        mono = self._last_diag = time.monotonic()
-        safety = self.safety
-        totals = dict(safety.counts(), gaps=self.stepper.counts.gaps)
-        recent = self.window.update(mono, totals)
-        level, message = level_of(safety.faults(mono), recent)
-        age = safety.watchdog.age(mono)
-        watchdog = ("off" if safety.watchdog.timeout <= 0 else "holding"
-                    if safety.watchdog.holding else "armed" if safety.watchdog.armed
-                    else "waiting for the first command")
-        values: dict[str, Any] = dict(
-            totals, holding=safety.holding, braked=self.stepper.braked,
-            estop=safety.estop.latched, workspace="fault" if safety.guard.tripped else "ok",
-            watchdog=watchdog, command_timeout=safety.watchdog.timeout,
-            last_command_age="none" if age is None else f"{age:.3f}",
-            controller=self.last_controller)
-        values.update({f"recent_{k}": v for k, v in recent.items() if k in
-                       ("commands", "rejected", "clipped", "rate_limited", "gaps")})
-        status = DiagnosticStatus(level=bytes([int(level)]), name="cdpr/sim_node",
-                                  message=message, hardware_id=self.robot.name)
-        status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self.diag_pub.publish(msg)
 
 
 def main(args: list[str] | None = None) -> int:

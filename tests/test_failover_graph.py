@@ -16,7 +16,6 @@ import pytest
 from cdpr_msgs.msg import CableForces, EndEffectorState, TrajectorySetpoint
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.srv import SetParameters
-from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 
@@ -102,13 +101,10 @@ def test_failover_to_the_fallback_then_to_nothing(graph, client):
 
     # 1. The probe: a switch a moment after the target died. Either refused, or
     #    accepted and undone when pid_b's next command does not come; pid drives throughout.
-    service = client._client(SetParameters, "command_arbiter/set_parameters", 10.0)  # ready
-    request = SetParameters.Request(
-        parameters=[Parameter("active_controller", value="pid_b").to_parameter_msg()])
+    client.wait_for_service(SetParameters, "command_arbiter/set_parameters")  # goes out at once
     t_death = time.monotonic()
     kill(graph, procs["pid_b"])
-    result = client._call(service, request, 10.0).results[0]
-    ok, reason = result.successful, result.reason
+    ok, reason = client.set_parameters("command_arbiter", {"active_controller": "pid_b"})[0]
     t_probe = time.monotonic()
     assert t_probe - t_death < 0.1, t_probe - t_death  # a probe "a moment after it died"
     first(commands, lambda t, m: t > t_probe + 0.1 and m.controller == "pid",
@@ -132,6 +128,7 @@ def test_failover_to_the_fallback_then_to_nothing(graph, client):
     t_fail, _ = first(commands, lambda t, m: t > t_kill and m.controller == "pid_b",
                       "pid_b's commands forwarded", 5.0, graph)
     delay = t_fail - t_kill
+    print(f"failover to pid_b {delay:.3f} s after the kill (max_command_age {MAX_AGE} s)")
     assert delay <= MAX_AGE + check_period(MAX_AGE) + SLACK, delay
     assert client.get_parameters("command_arbiter", ["active_controller"]) == ["pid_b"]
     wait_until(lambda: list(active)[-1][1].data == "pid_b", 2.0, "cdpr/active_controller",
@@ -141,6 +138,8 @@ def test_failover_to_the_fallback_then_to_nothing(graph, client):
                2.0, "a WARN from the arbiter naming the failover", graph)
     time.sleep(3.0)
     error_after = tracking_error(states, setpoints, t_fail + 1.0, time.monotonic())
+    print(f"tracking error max {error_before * 1e3:.1f} mm before, {error_after * 1e3:.1f} mm "
+          "after the failover")
     assert error_after < max(2 * error_before, error_before + 0.02), (error_before, error_after)
     assert "failover:" in arb.log()
 
@@ -151,6 +150,8 @@ def test_failover_to_the_fallback_then_to_nothing(graph, client):
     wait_until(lambda: any(s.level == DiagnosticStatus.ERROR for _, s in diags_now()),
                MAX_AGE + check_period(MAX_AGE) + SLACK + 0.2, "an ERROR from the arbiter", graph)
     t_err, error = next((t, s) for t, s in diags_now() if s.level == DiagnosticStatus.ERROR)
+    print(f"arbiter ERROR {t_err - t_kill2:.3f} s after the fallback was killed: "
+          f"{error.message}")
     assert error.message.startswith("nothing forwarded: 'pid_b' silent for") and \
         "no fresh fallback" in error.message
     wait_until(lambda: list(active)[-1][1].data == "", 2.0, "cdpr/active_controller ''", graph)

@@ -54,6 +54,24 @@ class Checked(NamedTuple):
     clipped: bool
 
 
+class GapCounter:
+    """Real time: counts commands that arrive more than :data:`GAP_FACTOR` expected periods
+    after the one before (``expected_period`` s, 0 = off)."""
+
+    def __init__(self, expected_period: float = 0.0) -> None:
+        self.expected_period = expected_period
+        self.gaps = 0
+        self._last: float | None = None
+
+    def arrival(self, wall_s: float) -> bool:
+        """A command arrived at ``wall_s``; True if it ends a gap."""
+        period = self.expected_period
+        gap = period > 0 and self._last is not None and wall_s - self._last > GAP_FACTOR * period
+        self.gaps += int(gap)
+        self._last = wall_s
+        return gap
+
+
 class _Stepper:
     """What both modes share: the plant, the held command and the counters."""
 
@@ -100,9 +118,16 @@ class RealTimeStepper(_Stepper):
         super().__init__(plant)
         self.hold = hold_until_first_command
         self.braked = hold_until_first_command
-        self.expected_command_period = expected_command_period
+        self.arrivals = GapCounter(expected_command_period)
         self.last_ns = now_ns
-        self._last_arrival: float | None = None
+
+    @property
+    def expected_command_period(self) -> float:
+        return self.arrivals.expected_period
+
+    @expected_command_period.setter
+    def expected_command_period(self, period: float) -> None:
+        self.arrivals.expected_period = period
 
     def integrate_to(self, now_ns: int) -> None:
         """Hold the command (or the brakes) from the last time up to ``now_ns``."""
@@ -114,11 +139,8 @@ class RealTimeStepper(_Stepper):
 
     def on_command(self, tensions: np.ndarray, now_ns: int, wall_s: float) -> bool:
         """A checked command arrived at ``now_ns`` (clock) / ``wall_s``; True if it ends a gap."""
-        period = self.expected_command_period
-        gap = (period > 0 and self._last_arrival is not None
-               and wall_s - self._last_arrival > GAP_FACTOR * period)
+        gap = self.arrivals.arrival(wall_s)
         self.counts.gaps += int(gap)
-        self._last_arrival = wall_s
         self.integrate_to(now_ns)
         self.command = tensions
         self.braked = False

@@ -9,20 +9,33 @@ sim, e.g. a bag_player replaying recorded setpoints, is paired right too). Eithe
 command carries the stamp of the state it was computed from. What the controller aims at is
 :class:`~cdpr_ros.reference.setpoints.SetpointTracker`'s, the pairing
 :class:`~cdpr_ros.reference.setpoints.StampPairing`'s.
+
+Diagnostics: each cycle (compute and publish) is timed with ``time.perf_counter`` and its start
+(``time.monotonic``) recorded in a :class:`~cdpr_ros.control.loop_stats.LoopStats`; a steady
+1 Hz timer publishes ``/diagnostics`` (status ``cdpr/<node name>``, level by
+:func:`~cdpr_ros.control.loop_stats.loop_level` over the last :data:`DIAGNOSTICS_WINDOW` s:
+WARN on a low rate, a compute time p99 over half the period or missed periods, STALE when
+nothing was computed, e.g. no state comes). All figures are in wall time. In lockstep the sim's
+clock drives the loop (one cycle per state step, as fast as the graph goes), so
+``achieved_rate_hz`` is steps per wall second, not judged, and no missed periods are counted.
 """
 
 from __future__ import annotations
 
+import time
 from abc import abstractmethod
 from typing import Any
 
 import numpy as np
 from cdpr_msgs.msg import CableForces, EndEffectorState, TrajectorySetpoint
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rclpy.timer import Timer
 
 from cdpr_ros.control.base import Controller, State
+from cdpr_ros.control.loop_stats import LoopStats, loop_level
 from cdpr_ros.model.robot import RobotDescription, load_robot
 from cdpr_ros.reference.setpoints import (
     PAIRING_CAPACITY,
@@ -55,6 +68,10 @@ PARAMETERS = ParameterTable(
 )
 """The parameters every controller node has; a subclass adds its own and ``controller_name``
 (whose default is the subclass's)."""
+
+
+DIAGNOSTICS_WINDOW = 2.0
+"""s: the loop's diagnostics report this recent window."""
 
 
 def controller_name_param(default: str, note: str = "") -> Param:
@@ -101,11 +118,18 @@ class ControllerNode(Node):
         self.create_subscription(TrajectorySetpoint, SETPOINT_TOPIC, self._on_setpoint,
                                  setpoint_qos)
         self.timer: Timer | None = None
+        self.loop = LoopStats(self.dt, DIAGNOSTICS_WINDOW, count_missed=not self.lockstep)
+        self._state_at: float | None = None  # monotonic s of the last state
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
 
     def start(self) -> None:
-        """Call at the end of the subclass constructor: starts the loop and parameter checks."""
+        """Call at the end of the subclass constructor: starts the loop, the diagnostics and
+        the parameter checks."""
         if not self.lockstep:
             self.timer = self.create_timer(self.dt, self._on_timer)
+        # steady: 1 Hz of wall time in lockstep too, and while no state (no /clock) comes
+        self.create_timer(1.0, self.publish_diagnostics,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.parameters.bind(self, validate=self.change_error, apply=self._apply)
 
     # ----------------------------------------------------------------- subclass API
@@ -124,6 +148,14 @@ class ControllerNode(Node):
     def apply_parameters(self, changes: dict[str, Any]) -> None:
         """Apply committed ``changes``; :attr:`values` already holds them."""
 
+    def diagnostic_warnings(self) -> list[str]:
+        """The subclass's reasons for a WARN now (e.g. a policy run off its trained rate)."""
+        return []
+
+    def diagnostic_values(self) -> dict[str, Any]:
+        """The subclass's extra diagnostics values."""
+        return {}
+
     # ------------------------------------------------------------------- parameters
     def _apply(self, changes: dict[str, Any]) -> None:
         self.values = self.parameters.values(self)
@@ -132,6 +164,7 @@ class ControllerNode(Node):
             if self.timer is not None:
                 self.timer.timer_period_ns = int(round(1e9 / self.values["control_rate"]))
                 self.timer.reset()
+            self.loop.set_period(self.dt)
         if "controller_name" in changes:
             self.controller_name = str(self.values["controller_name"])
         self.apply_parameters(changes)
@@ -144,6 +177,7 @@ class ControllerNode(Node):
                                       throttle_duration_sec=1.0)
             return
         self.state = msg
+        self._state_at = time.monotonic()
         self.tracker.observe(p)
         if self.lockstep:
             self._try_lockstep()
@@ -174,6 +208,11 @@ class ControllerNode(Node):
 
     # ---------------------------------------------------------------------- control
     def _compute_and_publish(self) -> None:
+        start, began = time.monotonic(), time.perf_counter()
+        self._publish_command()
+        self.loop.record(start, time.perf_counter() - began)
+
+    def _publish_command(self) -> None:
         state = self.state
         assert state is not None
         setpoint = self.tracker.current(stamp_to_ns(state.header.stamp))
@@ -184,3 +223,41 @@ class ControllerNode(Node):
         msg.header.frame_id = state.header.frame_id
         msg.tensions = [float(t) for t in tensions]
         self.pub.publish(msg)
+
+    # ------------------------------------------------------------------ diagnostics
+    def publish_diagnostics(self) -> None:
+        """The loop over the recent window on ``/diagnostics`` (times in wall time)."""
+        now = time.monotonic()
+        report = self.loop.report(now)
+        age = None if self._state_at is None else now - self._state_at
+        if age is None:
+            idle = "no state yet"
+        elif age > report.window:
+            idle = f"no state for {age:.1f} s"
+        else:
+            idle = "no setpoint for the state's stamp" if self.lockstep else ""
+        level, message = loop_level(report, self.diagnostic_warnings(), idle)
+        state_age = "none" if age is None else f"{age:.3f}"
+        values: dict[str, Any] = {
+            "achieved_rate_hz": f"{report.achieved_rate:.3f}",
+            "nominal_rate_hz": f"{report.nominal_rate:g}",
+            "compute_p50_ms": f"{report.compute_p50 * 1e3:.3f}",
+            "compute_p99_ms": f"{report.compute_p99 * 1e3:.3f}",
+            "compute_max_ms": f"{report.compute_max * 1e3:.3f}",
+            "missed_periods": report.missed_periods if report.count_missed else "not counted",
+            "recent_missed_periods": (report.recent_missed_periods if report.count_missed
+                                      else "not counted"),
+            "cycles": report.cycles,
+            "recent_cycles": report.recent_cycles,
+            "window_s": f"{report.window:g}",
+            "trigger": self.values["trigger"],
+            "controller_name": self.controller_name,
+            "last_state_age_s": state_age,
+            **self.diagnostic_values(),
+        }
+        status = DiagnosticStatus(level=bytes([int(level)]), name=f"cdpr/{self.get_name()}",
+                                  message=message, hardware_id=self.robot.name)
+        status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.diag_pub.publish(msg)

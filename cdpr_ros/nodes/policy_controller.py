@@ -11,10 +11,19 @@ validated (a load takes milliseconds): a file that is not listed, does not match
 does not parse is refused with the reason and ``policy`` keeps naming the running policy. An
 accepted one is swapped in with one reference assignment, so the control loop never runs a
 half-built policy. Inference is :class:`~cdpr_ros.control.network.PolicyNetwork` (numpy).
+
+Control rate: a policy is trained at one control period, its task config's ``dt`` (the spec's
+``dt``), unless it was trained at several (``dt_obs``: the period is in its observation). At
+start-up and on each change of ``control_rate`` or ``policy``, a period 1/``control_rate`` that
+differs from ``dt`` (relative tolerance 1e-6) of a single-rate policy is logged as a WARNING
+and is a WARN on ``/diagnostics``; with ``strict_rate`` it is refused: the node does not start
+(exit 1, the error names ``control_rate`` and ``dt``) and a ``set_parameters`` that would make
+it so is refused with that reason, the parameters unchanged.
 """
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
@@ -34,7 +43,24 @@ PARAMETERS = CONTROLLER_PARAMETERS + ParameterTable(
     Param("trusted_manifest", "",
           "a manifest.json (or its folder) whose listed exports may be loaded besides the "
           "package's policies/manifest.json ('' = the package's only)", read_only=True),
+    Param("strict_rate", False,
+          "refuse a control_rate whose period differs from the policy's trained dt (a policy "
+          "trained at several rates takes any); false: warn"),
 )
+RATE_TOLERANCE = 1e-6
+"""Relative tolerance between 1/control_rate and the policy's trained dt."""
+
+
+def rate_mismatch(control_rate: float, policy: PolicyController) -> str | None:
+    """Why running ``policy`` at ``control_rate`` is off its training, or None (same period, or
+    a policy trained at several rates, ``dt_obs``)."""
+    config = policy.config
+    period = 1.0 / float(control_rate)
+    if config.dt_obs or math.isclose(period, config.dt, rel_tol=RATE_TOLERANCE):
+        return None
+    return (f"control period {period:g} s (control_rate {float(control_rate):g} Hz) differs "
+            f"from the trained dt {config.dt:g} s of policy {policy.name!r} "
+            f"(control_rate {1.0 / config.dt:g} Hz)")
 
 
 class PolicyControllerNode(ControllerNode):
@@ -49,34 +75,65 @@ class PolicyControllerNode(ControllerNode):
                                                       self.trusted)
         except PolicyError as exc:
             raise ValueError(f"policy: {exc}") from exc
+        self.rate_warning: str | None = rate_mismatch(self.values["control_rate"], self._policy)
+        if self.rate_warning and self.values["strict_rate"]:
+            raise ValueError(f"strict_rate: {self.rate_warning}")
         if self.controller_name == "policy":
             self.controller_name = self._policy.name
         self._candidate: tuple[str, PolicyController] | None = None
         self.get_logger().info(f"policy {self._policy.name!r} loaded "
                                f"({self._policy.fast.head} head, {len(self._policy.fast.layers)} "
-                               f"layers)")
+                               f"layers, trained dt {self._policy.config.dt:g} s"
+                               f"{' and multi-rate' if self._policy.config.dt_obs else ''})")
+        if self.rate_warning:
+            self.get_logger().warning(self.rate_warning)
         self.start()
 
     @property
     def controller(self) -> PolicyController:
         return self._policy
 
+    def diagnostic_warnings(self) -> list[str]:
+        return [self.rate_warning] if self.rate_warning else []
+
+    def diagnostic_values(self) -> dict[str, Any]:
+        config = self._policy.config
+        return {"policy": self._policy.name, "trained_dt_s": f"{config.dt:g}",
+                "multi_rate": config.dt_obs, "strict_rate": self.values["strict_rate"]}
+
     def change_error(self, changes: dict[str, Any], values: dict[str, Any]) -> str | None:
-        if "policy" not in changes:
-            return None
-        value = str(changes["policy"])
-        try:
-            candidate = PolicyController.from_file(self.robot, value, self.trusted)
-        except PolicyError as exc:
-            self.get_logger().error(f"refused policy {value!r}, keeping "
-                                    f"{self._policy.name!r}: {exc}")
-            return str(exc)
-        self._candidate = (value, candidate)
+        policy = self._policy
+        if "policy" in changes:
+            value = str(changes["policy"])
+            try:
+                policy = PolicyController.from_file(self.robot, value, self.trusted)
+            except PolicyError as exc:
+                self.get_logger().error(f"refused policy {value!r}, keeping "
+                                        f"{self._policy.name!r}: {exc}")
+                return str(exc)
+            self._candidate = (value, policy)
+        if values["strict_rate"] and {"policy", "control_rate", "strict_rate"} & set(changes):
+            reason = rate_mismatch(values["control_rate"], policy)
+            if reason:
+                self._candidate = None
+                self.get_logger().error(f"refused {', '.join(sorted(changes))}: strict_rate: "
+                                        f"{reason}")
+                return f"strict_rate: {reason}"
         return None
 
     def apply_parameters(self, changes: dict[str, Any]) -> None:
-        if "policy" not in changes:
-            return
+        if "policy" in changes:
+            self._switch_policy()
+        if {"policy", "control_rate"} & set(changes):
+            before, self.rate_warning = self.rate_warning, rate_mismatch(
+                self.values["control_rate"], self._policy)
+            if self.rate_warning:
+                self.get_logger().warning(self.rate_warning)
+            elif before:
+                self.get_logger().info(f"control period {self.dt:g} s matches the policy "
+                                       f"{self._policy.name!r}")
+
+    def _switch_policy(self) -> None:
         value = str(self.values["policy"])
         if self._candidate is None or self._candidate[0] != value:  # not the one validated
             self._candidate = (value, PolicyController.from_file(self.robot, value,

@@ -14,9 +14,9 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 
 def executable(name: str) -> Path:
@@ -42,14 +42,18 @@ def param_arg(value: Any) -> str:
 
 
 class NodeProcess:
-    """One node process. ``stop()`` sends SIGINT, then SIGTERM, then SIGKILL."""
+    """One node process. ``stop()`` sends SIGINT, then SIGTERM, then SIGKILL.
+
+    ``prefix`` goes before the executable, e.g. ``["ip", "netns", "exec", "robot"]`` to run the
+    node in a network namespace (a prefix that execs the command keeps the signals working).
+    """
 
     def __init__(self, name: str, *, params_file: Path | None = None,
                  params: dict[str, Any] | None = None, remaps: dict[str, str] | None = None,
                  node_name: str | None = None, env: dict[str, str] | None = None,
-                 log_dir: Path | None = None) -> None:
+                 log_dir: Path | None = None, prefix: Sequence[str] = ()) -> None:
         self.name = name
-        args = [str(executable(name)), "--ros-args"]
+        args = [*prefix, str(executable(name)), "--ros-args"]
         if node_name:
             args += ["-r", f"__node:={node_name}"]
         if params_file is not None:
@@ -64,7 +68,7 @@ class NodeProcess:
         self.proc: subprocess.Popen | None = None
 
     def start(self) -> NodeProcess:
-        out = subprocess.DEVNULL
+        out: int | IO[bytes] = subprocess.DEVNULL
         if self.log_path is not None:
             self.log_path.parent.mkdir(parents=True, exist_ok=True)
             out = self.log_path.open("wb")
@@ -144,6 +148,7 @@ class GraphClient:
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.lock = threading.Lock()
+        self._clients: dict[tuple[Any, str], Any] = {}
         self._stop = False
         self.thread = threading.Thread(target=self._spin, daemon=True)
         self.thread.start()
@@ -165,14 +170,14 @@ class GraphClient:
             self.node.create_subscription(msg_type, topic, on_msg, qos)
         return bucket
 
-    def publisher(self, msg_type: Any, topic: str, qos: Any):
+    def publisher(self, msg_type: Any, topic: str, qos: Any) -> Any:
         with self.lock:
             return self.node.create_publisher(msg_type, topic, qos)
 
     def set_parameters(self, node: str, values: dict[str, Any],
                        timeout: float = 10.0) -> list[tuple[bool, str]]:
         """Set parameters of ``node`` through its SetParameters service: (ok, reason) each."""
-        from rcl_interfaces.srv import SetParameters
+        from rcl_interfaces.srv import SetParameters  # type: ignore[import-untyped]
         from rclpy.parameter import Parameter
 
         client = self._client(SetParameters, f"{node}/set_parameters", timeout)
@@ -190,15 +195,29 @@ class GraphClient:
         return [parameter_value_to_python(v) for v in result.values]
 
     def trigger(self, service: str, timeout: float = 10.0) -> tuple[bool, str]:
-        from std_srvs.srv import Trigger
+        from std_srvs.srv import Trigger  # type: ignore[import-untyped]
 
         client = self._client(Trigger, service, timeout)
         result = self._call(client, Trigger.Request(), timeout)
         return result.success, result.message
 
-    def _client(self, srv_type: Any, name: str, timeout: float):
+    def call(self, srv_type: Any, name: str, request: Any, timeout: float = 10.0) -> Any:
+        """Call service ``name`` of type ``srv_type`` with ``request``; the response."""
+        return self._call(self._client(srv_type, name, timeout), request, timeout)
+
+    def wait_for_service(self, srv_type: Any, name: str, timeout: float = 10.0) -> None:
+        """Wait until service ``name`` is there. Its client is kept, so a later call to it
+        (:meth:`set_parameters`, :meth:`get_parameters`, :meth:`trigger`) goes out at once:
+        for a request that must be sent at a given moment."""
+        self._client(srv_type, name, timeout)
+
+    def _client(self, srv_type: Any, name: str, timeout: float) -> Any:
+        """The kept client of ``name`` (created on first use), once the service is there."""
         with self.lock:
-            client = self.node.create_client(srv_type, name)
+            client = self._clients.get((srv_type, name))
+            if client is None:
+                client = self._clients[(srv_type, name)] = self.node.create_client(
+                    srv_type, name)
         if not client.wait_for_service(timeout_sec=timeout):
             raise TimeoutError(f"service {name} not available within {timeout} s")
         return client

@@ -1,0 +1,515 @@
+"""``python -m bench.soak`` (``make soak``): the graph at 500 Hz with the recorder on, for minutes.
+
+sim_node (``state_rate`` 500 Hz, ``expected_command_period`` 2 ms: watchdog at 5 ms, gaps
+counted beyond 3 ms), pid_controller at 500 Hz, trajectory_publisher (the circle, restarted
+each time it ends) and a bag_recorder recording ``/cdpr/state``, ``/cdpr/cable_forces`` and
+``/cdpr/setpoint``, each a process of its installed executable, on DDS kept on this host.
+After a warm-up the run lasts ``--duration`` s (default 600) and writes ``results/soak.json``
+and the soak section of ``results/reliability.md``; the exit status is 1 if a target is missed.
+
+How each figure is counted:
+
+- **lost commands** = sent - applied - rejected (a rejected command arrived), between two
+  quiet moments just before and just after the window. At each the controller's
+  ``control_rate`` is set to 0.5 Hz (after at most the one command it was armed for, it sends
+  nothing for 2 s; the sim's watchdog holds) and the sim's cumulative counters
+  (``commands``: accepted by its checks, ``rejected_<reason>``) are taken from its first report
+  0.3 s later, so nothing is in flight; then the rate goes back to 500 Hz. *Applied* and
+  *rejected* are the counters' differences; *sent* is what the recorder received between the
+  two quiet moments. The recorder is made to subscribe before the controller and the sim
+  start (placeholder publishers), and it is checked to be complete: at the end the sim is
+  stopped, the controller goes idle, and its own cumulative ``cycles`` (its diagnostics) must
+  equal the commands in the bag.
+- **rates**: messages in the bag whose header stamps (the sim's clock) fall in the measured
+  window, over the window, against the nominal 500 Hz. A state the recorder missed counts as
+  not published, so this is a lower bound on what the sim published.
+- **gaps**: stamp intervals over 1.5 nominal periods in the bag (states, commands), and the
+  sim's own ``gaps`` (commands further apart than 1.5 x ``expected_command_period`` at
+  arrival) and ``watchdog_trips`` over the window.
+- **RSS**: ``VmRSS`` of each node process after the warm-up and at the end (growth < 5 %).
+- **CPU**: each node's CPU time over the window (``/proc/<pid>/stat``), in cores, the
+  machine's busy fraction (``/proc/stat``) and what of it was neither the graph nor this
+  observer process: other work on the machine.
+- **tracking**: the distance of each state in the window from the reference at its stamp (the
+  newest setpoint, carried by its velocity and acceleration): RMS and max.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import shutil
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bench.graph_env import cpu_seconds, isolated_env, machine_ticks, rss_bytes
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "results" / "soak.json"
+REPORT = ROOT / "results" / "reliability.md"
+RATE_HZ = 500.0
+WARMUP_S = 10.0
+SETTLE_S = 2.0  # after the quiet moment before the window
+QUIET_RATE_HZ = 0.5  # the controller's rate at a quiet moment (its lowest)
+QUIET_AFTER_S = 0.3  # a quiet moment's count: the sim's first report this long after it
+QUIET_GRACE_S = 0.1  # the armed command goes out within this of the quiet moment
+CIRCLE_PERIOD_S = 10.0  # one circle; it is restarted as soon as it ends (2 s ramps)
+TOPICS = ["/cdpr/state", "/cdpr/cable_forces", "/cdpr/setpoint"]
+SAMPLE_EVERY_S = 5.0  # RSS / liveness samples during the run
+TARGETS = {"lost_commands": 0, "rate_fraction": 0.995, "rss_growth": 0.05}
+LATE = 1.5  # an interval longer than this many nominal periods is a gap
+SIM = "cdpr/sim_node"
+PID = "cdpr/pid_controller"
+
+
+# ------------------------------------------------------------------------ environment
+
+
+# ------------------------------------------------------------------------ /proc readings
+
+
+
+
+
+
+# ------------------------------------------------------------------------ diagnostics
+def latest_status(diags: list[tuple[float, Any]], name: str,
+                  before: float = float("inf")) -> tuple[float, dict[str, str]] | None:
+    """(receive time, values) of the newest status ``name`` received before ``before``."""
+    for t, msg in reversed(list(diags)):
+        if t >= before:
+            continue
+        for status in msg.status:
+            if status.name == name:
+                return t, {kv.key: kv.value for kv in status.values}
+    return None
+
+
+def counter(values: dict[str, str] | None, key: str) -> int:
+    if values is None or key not in values:
+        raise RuntimeError(f"no {key!r} in the diagnostics {values}")
+    return int(values[key])
+
+
+# ------------------------------------------------------------------------ the bag
+def read_bag(path: Path) -> tuple[dict[str, list[Any]], dict[str, np.ndarray]]:
+    """Every message of TOPICS in the bag, deserialised, and the recorder's receive times
+    (ns), per topic in storage order."""
+    from cdpr_msgs.msg import (  # type: ignore[import-untyped]
+        CableForces,
+        EndEffectorState,
+        TrajectorySetpoint,
+    )
+    from rclpy.serialization import deserialize_message
+
+    from cdpr_ros.bags import BagReader
+
+    types = {"/cdpr/state": EndEffectorState, "/cdpr/cable_forces": CableForces,
+             "/cdpr/setpoint": TrajectorySetpoint}
+    out: dict[str, list[Any]] = {t: [] for t in types}
+    received: dict[str, list[int]] = {t: [] for t in types}
+    with BagReader(path) as bag:
+        for conn, stamp, raw in bag.messages():
+            if conn.topic in types:
+                out[conn.topic].append(deserialize_message(raw, types[conn.topic]))
+                received[conn.topic].append(stamp)
+    return out, {t: np.array(v, dtype=np.int64) for t, v in received.items()}
+
+
+def stamps_ns(msgs: list[Any]) -> np.ndarray:
+    from cdpr_ros.ros.conversions import stamp_to_ns
+
+    return np.array([stamp_to_ns(m.header.stamp) for m in msgs], dtype=np.int64)
+
+
+def stream_figures(stamps: np.ndarray, t0: int, t1: int, rate: float) -> dict[str, Any]:
+    """Rate and gaps of one stream over the stamp window [t0, t1) (ns)."""
+    inside = np.sort(stamps[(stamps >= t0) & (stamps < t1)])
+    span = (t1 - t0) * 1e-9
+    achieved = len(inside) / span
+    intervals = np.diff(inside) * 1e-9
+    period = 1.0 / rate
+    late = intervals[intervals > LATE * period]
+    return {"messages": int(len(inside)), "achieved_hz": achieved, "nominal_hz": rate,
+            "fraction": achieved / rate, "gaps": int(len(late)),
+            "missing_periods_in_gaps": int(np.sum(np.round(late / period) - 1)),
+            "interval_p99_ms": float(np.percentile(intervals, 99) * 1e3) if len(intervals)
+            else None,
+            "interval_max_ms": float(intervals.max() * 1e3) if len(intervals) else None}
+
+
+def tracking(states: list[Any], setpoints: list[Any], t0: int, t1: int) -> dict[str, float]:
+    """RMS and max distance (m) of the states stamped in [t0, t1) from the reference at their
+    stamps."""
+    from cdpr_ros.reference.setpoints import StampedSetpoint
+    from cdpr_ros.ros.conversions import xyz
+
+    sp_stamps = stamps_ns(setpoints)
+    order = np.argsort(sp_stamps, kind="stable")
+    sp_stamps = sp_stamps[order]
+    sps = [setpoints[i] for i in order]
+    errors = []
+    for msg, stamp in zip(states, stamps_ns(states), strict=True):
+        if not t0 <= stamp < t1:
+            continue
+        i = int(np.searchsorted(sp_stamps, stamp, side="right")) - 1
+        if i < 0:
+            continue
+        sp = sps[i]
+        ref = StampedSetpoint(int(sp_stamps[i]), xyz(sp.position), xyz(sp.velocity),
+                              xyz(sp.acceleration), bool(sp.final)).at(int(stamp))
+        errors.append(float(np.linalg.norm(xyz(msg.position) - ref.position)))
+    if not errors:
+        return {"rms_m": float("nan"), "max_m": float("nan"), "states": 0}
+    err = np.array(errors)
+    return {"rms_m": float(np.sqrt(np.mean(err**2))), "max_m": float(err.max()),
+            "states": len(errors)}
+
+
+# ------------------------------------------------------------------------ the run
+def quiet_count(client: Any, diags: list[tuple[float, Any]]
+                ) -> tuple[dict[str, str], tuple[int, int]]:
+    """A quiet moment: the controller's ``control_rate`` set to QUIET_RATE_HZ (its next tick
+    is 1 / QUIET_RATE_HZ away; at most the one command it was armed for goes out), the sim's
+    counters taken from its first report QUIET_AFTER_S later (its watchdog holds meanwhile),
+    the rate set back. Returns (those counters, the quiet interval's wall times in ns): what
+    the controller had sent by then is what the recorder had received by its middle, and the
+    recorder must have received nothing in it but the armed command (QUIET_GRACE_S)."""
+    from cdpr_ros.orchestration.graph import wait_until
+
+    def set_rate(rate: float) -> None:
+        result = client.set_parameters("pid_controller", {"control_rate": rate})
+        if result != [(True, "")]:
+            raise RuntimeError(f"pid_controller refused control_rate {rate}: {result}")
+
+    set_rate(QUIET_RATE_HZ)
+    quiet, quiet_ns = time.monotonic(), time.time_ns()
+    try:
+        wait_until(lambda: (s := latest_status(diags, SIM)) is not None
+                   and s[0] > quiet + QUIET_AFTER_S, 0.8 / QUIET_RATE_HZ,
+                   "the sim's report while the controller is quiet", poll=0.02)
+        status = latest_status(diags, SIM)
+        assert status is not None
+        read_ns = time.time_ns()
+    finally:
+        set_rate(RATE_HZ)
+    if read_ns - quiet_ns > 0.9e9 / QUIET_RATE_HZ:
+        raise RuntimeError("the quiet moment outlasted the controller's quiet period")
+    return status[1], (quiet_ns, read_ns)
+
+
+def controller_total(graph: Any, nodes: dict[str, Any], diags: list[tuple[float, Any]]
+                     ) -> tuple[int | None, dict[str, int | None]]:
+    """Stop the sim: the controller, without states, computes nothing more; its cumulative
+    ``cycles`` once two of its reports agree is all it sent (None: no such diagnostics).
+    Then every node stops; returns that count and the exit codes."""
+    from cdpr_ros.orchestration.graph import wait_until
+
+    codes: dict[str, int | None] = {"sim_node": nodes["sim_node"].stop()}
+    stopped = time.monotonic()
+    found: list[dict[str, str]] = []
+
+    def idle() -> bool:
+        reports = [{kv.key: kv.value for kv in s.values} for t, msg in list(diags)
+                   if t > stopped + 0.2 for s in msg.status if s.name == PID]
+        found[:] = reports[-1:]
+        return len(reports) >= 2 and reports[-1].get("cycles") == reports[-2].get("cycles")
+
+    try:
+        wait_until(idle, 5.0, "two equal reports from the idle controller", poll=0.05)
+        total = int(found[0]["cycles"]) if "cycles" in found[0] else None
+    except TimeoutError:
+        total = None  # a controller without diagnostics
+    codes["pid_controller"] = nodes["pid_controller"].stop()
+    time.sleep(0.5)  # the recorder takes the last samples
+    codes["bag_recorder"] = nodes["bag_recorder"].stop(timeout=30.0)
+    codes.update(graph.stop())
+    return total, codes
+
+
+def run_soak(duration: float, *, env: dict[str, str] | None = None,
+             workdir: Path | None = None, warmup: float = WARMUP_S,
+             log: Callable[[str], None] = print) -> dict[str, Any]:
+    """Run the soak for ``duration`` s after ``warmup`` s; the figures and targets (a dict,
+    as results/soak.json holds it). The bag and node logs go to ``workdir`` (a temp dir,
+    removed, if None). ``env``: the nodes' environment (:func:`isolated_env` if None; this
+    process's rclpy must already run in the same one)."""
+    from cdpr_msgs.msg import CableForces, EndEffectorState, TrajectorySetpoint
+    from diagnostic_msgs.msg import DiagnosticArray  # type: ignore[import-untyped]
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    from cdpr_ros.orchestration.graph import Graph, GraphClient, NodeProcess, wait_until
+    from cdpr_ros.ros.contract import COMMAND_QOS, SETPOINT_QOS, STATE_QOS
+
+    env = isolated_env(log_prefix="cdpr-soak-log-") if env is None else env
+    own_dir = workdir is None
+    work = Path(tempfile.mkdtemp(prefix="cdpr-soak-")) if workdir is None else workdir
+    bag_path = work / "bag"
+    deep = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+    period = 1.0 / RATE_HZ
+    restart_every = CIRCLE_PERIOD_S + 2 * 2.0  # period + its two ramps (2 s each)
+    nodes: dict[str, NodeProcess] = {}
+    try:
+        with Graph() as graph, GraphClient("soak_observer") as client:
+            def add(name: str, params: dict[str, Any]) -> NodeProcess:
+                nodes[name] = graph.add(NodeProcess(name, env=env, log_dir=work, params=params))
+                return nodes[name]
+
+            diags = client.collect(DiagnosticArray, "/diagnostics", deep)
+            # The recorder subscribes to a topic once it has a publisher; these make it
+            # subscribe to all three before the sim exists, so it is matched by every writer
+            # long before the first state and the first command.
+            placeholders = [client.publisher(CableForces, TOPICS[1], COMMAND_QOS),
+                            client.publisher(EndEffectorState, TOPICS[0], STATE_QOS),
+                            client.publisher(TrajectorySetpoint, TOPICS[2], SETPOINT_QOS)]
+            add("bag_recorder", {"output": str(bag_path), "topics": TOPICS})
+            add("trajectory_publisher", {"trajectory": "circle", "period": CIRCLE_PERIOD_S})
+            add("pid_controller", {"control_rate": RATE_HZ})  # idle: no state yet
+
+            def recorder_has(topic: str) -> bool:
+                return any(i.node_name == "bag_recorder"
+                           for i in client.node.get_subscriptions_info_by_topic(topic))
+
+            wait_until(lambda: all(recorder_has(t) for t in TOPICS) and any(
+                i.node_name == "pid_controller"
+                for i in client.node.get_publishers_info_by_topic(TOPICS[1])), 60,
+                "the recorder subscribed, the controller up", graph, poll=0.1)
+            time.sleep(2.0)  # the recorder's readers matched by the controller's writer
+            add("sim_node", {"state_rate": RATE_HZ, "expected_command_period": period,
+                             "initial_position": [0.5, 0.0, 1.0], "marker_rate": 0.0})
+            wait_until(lambda: (s := latest_status(diags, SIM)) is not None
+                       and counter(s[1], "commands") > RATE_HZ, 60,
+                       "the sim applying the controller's commands", graph, poll=0.1)
+            with client.lock:
+                for pub in placeholders:
+                    client.node.destroy_publisher(pub)
+            next_restart = time.monotonic() + restart_every
+            log(f"warm-up {warmup:g} s")
+            time.sleep(warmup)
+            quiet_before, quiet1 = quiet_count(client, diags)
+            time.sleep(SETTLE_S)  # out of the hold again, tracking
+
+            pids = {name: node.proc.pid for name, node in nodes.items()
+                    if node.proc is not None}
+            start_mono, start_ns = time.monotonic(), time.time_ns()
+            rss_start = {n: rss_bytes(pid) for n, pid in pids.items()}
+            cpu_start = {n: cpu_seconds(pid) for n, pid in pids.items()}
+            own0 = cpu_seconds(os.getpid())
+            busy0, total0 = machine_ticks()
+            load_start = os.getloadavg()
+            sim_start = latest_status(diags, SIM)
+            samples: list[dict[str, Any]] = []
+            log(f"soak {duration:g} s at {RATE_HZ:g} Hz ...")
+            end = start_mono + duration
+            next_sample = start_mono + SAMPLE_EVERY_S
+            while (now := time.monotonic()) < end:
+                graph.check_running()
+                if now >= next_restart:  # the circle again, from where it ended
+                    client.trigger("/trajectory_publisher/restart")
+                    next_restart += restart_every
+                if now >= next_sample:
+                    samples.append({"t_s": round(now - start_mono, 1), "rss_mb": {
+                        n: round(rss_bytes(pid) / 2**20, 2) for n, pid in pids.items()}})
+                    next_sample += SAMPLE_EVERY_S
+                time.sleep(min(0.2, max(end - now, 0.0)))
+            end_mono, end_ns = time.monotonic(), time.time_ns()
+            rss_end = {n: rss_bytes(pid) for n, pid in pids.items()}
+            cpu_end = {n: cpu_seconds(pid) for n, pid in pids.items()}
+            own1 = cpu_seconds(os.getpid())
+            busy1, total1 = machine_ticks()
+            load_end = os.getloadavg()
+            sim_end = latest_status(diags, SIM)
+            pid_end = latest_status(diags, PID)
+            quiet_after, quiet2 = quiet_count(client, diags)
+            sent_by_controller, codes = controller_total(graph, nodes, diags)
+        log("reading the bag ...")
+        bag, received = read_bag(bag_path)
+    finally:
+        if own_dir:
+            shutil.rmtree(work, ignore_errors=True)
+
+    assert sim_start is not None and sim_end is not None
+    window = (start_ns, end_ns)
+    states = bag["/cdpr/state"]
+    cmd_received = received["/cdpr/cable_forces"]
+    recorded = len(cmd_received)
+    split1, split2 = sum(quiet1) // 2, sum(quiet2) // 2
+    sent = int(np.sum((cmd_received >= split1) & (cmd_received < split2)))
+    not_quiet = int(sum(np.sum((cmd_received > q0 + QUIET_GRACE_S * 1e9) & (cmd_received < q1))
+                        for q0, q1 in (quiet1, quiet2)))
+    applied = counter(quiet_after, "commands") - counter(quiet_before, "commands")
+    rejected = {k[len("rejected_"):]: counter(quiet_after, k) - counter(quiet_before, k)
+                for k in quiet_after if k.startswith("rejected_")}
+    lost = sent - applied - sum(rejected.values())
+    span = end_mono - start_mono
+    cpu = {n: (cpu_end[n] - cpu_start[n]) / span for n in cpu_start}
+    growth = {n: rss_end[n] / rss_start[n] - 1.0 for n in rss_start}
+    busy = (busy1 - busy0) / max(total1 - total0, 1)
+    observer = (own1 - own0) / span
+    state_fig = stream_figures(stamps_ns(states), *window, RATE_HZ)
+    command_fig = stream_figures(stamps_ns(bag["/cdpr/cable_forces"]), *window, RATE_HZ)
+    result: dict[str, Any] = {
+        "command": "python -m bench.soak" + ("" if duration == 600 else
+                                             f" --duration {duration:g}"),
+        "duration_s": span, "warmup_s": warmup, "nominal_rate_hz": RATE_HZ,
+        "graph": {"sim_node": {"state_rate": RATE_HZ, "expected_command_period": period,
+                               "command_timeout_s": float(sim_end[1].get("command_timeout",
+                                                                         "nan"))},
+                  "pid_controller": {"control_rate": RATE_HZ},
+                  "trajectory_publisher": {"trajectory": "circle", "period": CIRCLE_PERIOD_S,
+                                           "restarted_every_s": restart_every},
+                  "bag_recorder": {"topics": TOPICS}},
+        "commands": {
+            "sent": sent, "applied": applied, "lost": lost,
+            "sent_while_quiet": not_quiet,
+            "recorded_whole_run": recorded, "sent_whole_run_by_controller": sent_by_controller,
+            "rejected": sum(rejected.values()), "rejected_by_reason": rejected,
+            "how": "between two quiet moments (the controller's control_rate at 0.5 Hz "
+                   "for a second, the sim's counters taken once nothing was in flight), just "
+                   "before and just after the window: sent = the commands the recorder "
+                   "received between them; applied and rejected = the differences of "
+                   "sim_node's counters; lost = sent - applied - rejected (a rejected one "
+                   "arrived). "
+                   "The recorder is complete if it recorded all the controller's own "
+                   "`cycles` of the run (counted once the sim stopped and it went idle)"},
+        "state_stream": state_fig, "command_stream": command_fig,
+        "sim_window": dict(
+            {k: counter(sim_end[1], k) - counter(sim_start[1], k)
+             for k in ("commands", "rejected", "gaps", "watchdog_trips")},
+            applied_hz=(counter(sim_end[1], "commands") - counter(sim_start[1], "commands"))
+            / max(sim_end[0] - sim_start[0], 1e-9), between_reports_s=sim_end[0] - sim_start[0]),
+        "tracking": tracking(states, bag["/cdpr/setpoint"], *window),
+        "rss": {n: {"start_mb": rss_start[n] / 2**20, "end_mb": rss_end[n] / 2**20,
+                    "growth": growth[n]} for n in rss_start},
+        "rss_samples": samples,
+        "cpu_cores": cpu,
+        "machine": {"cpu_count": os.cpu_count(), "affinity": len(os.sched_getaffinity(0)),
+                    "busy_fraction": busy,
+                    "observer_cores": observer,
+                    "other_cores": busy * (os.cpu_count() or 1) - sum(cpu.values()) - observer,
+                    "load_avg_start": load_start, "load_avg_end": load_end,
+                    "platform": platform.platform(), "python": platform.python_version()},
+        "diagnostics_at_end": {"sim_node": sim_end[1],
+                               "pid_controller": None if pid_end is None else pid_end[1]},
+        "exit_codes": codes,
+    }
+    result["targets"] = {
+        "lost_commands_0": {"value": lost, "pass": lost == 0 and not_quiet == 0},
+        "recorder_lost_0": {
+            "value": None if sent_by_controller is None else sent_by_controller - recorded,
+            "pass": sent_by_controller == recorded},
+        "state_rate_99.5%": {"value": state_fig["fraction"],
+                             "pass": state_fig["fraction"] >= TARGETS["rate_fraction"]},
+        "command_rate_99.5%": {"value": command_fig["fraction"],
+                               "pass": command_fig["fraction"] >= TARGETS["rate_fraction"]},
+        "rss_growth_5%": {"value": max(growth.values()),
+                          "pass": max(growth.values()) < TARGETS["rss_growth"]},
+    }
+    result["pass"] = all(t["pass"] for t in result["targets"].values())
+    return result
+
+
+# ------------------------------------------------------------------------ report
+def summary_lines(r: dict[str, Any]) -> list[str]:
+    c, s, k, tr = r["commands"], r["state_stream"], r["command_stream"], r["tracking"]
+    lines = [
+        f"duration {r['duration_s']:.0f} s at {r['nominal_rate_hz']:g} Hz, "
+        f"{r['machine']['cpu_count']} CPUs, busy {r['machine']['busy_fraction']:.0%} (this "
+        f"graph {sum(r['cpu_cores'].values()):.2f} cores, other work "
+        f"{r['machine']['other_cores']:.2f})",
+        f"commands over the window: sent {c['sent']}, applied {c['applied']}, lost "
+        f"{c['lost']}, rejected {c['rejected']}"
+        + "".join(f", {k} {v}" for k, v in c["rejected_by_reason"].items() if v)
+        + "; whole run: "
+        f"controller sent {c['sent_whole_run_by_controller']}, recorded "
+        f"{c['recorded_whole_run']}",
+        f"state rate {s['achieved_hz']:.2f} Hz ({s['fraction']:.2%}), gaps {s['gaps']}, "
+        f"interval max {s['interval_max_ms']:.1f} ms",
+        f"command rate {k['achieved_hz']:.2f} Hz ({k['fraction']:.2%}), gaps {k['gaps']}, "
+        f"interval max {k['interval_max_ms']:.1f} ms",
+        f"sim over the window: gaps {r['sim_window']['gaps']}, watchdog trips "
+        f"{r['sim_window']['watchdog_trips']}",
+        f"tracking RMS {tr['rms_m'] * 1e3:.2f} mm, max {tr['max_m'] * 1e3:.2f} mm",
+        "RSS growth: " + ", ".join(f"{n} {v['start_mb']:.1f}->{v['end_mb']:.1f} MB "
+                                   f"({v['growth']:+.1%})" for n, v in r["rss"].items()),
+        "CPU (cores): " + ", ".join(f"{n} {v:.2f}" for n, v in r["cpu_cores"].items()),
+    ]
+    for name, t in r["targets"].items():
+        value = "n/a" if t["value"] is None else f"{t['value']:.4g}"
+        lines.append(f"target {name}: {value} {'PASS' if t['pass'] else 'FAIL'}")
+    return lines
+
+
+START_MARK = "<!-- soak: written by python -m bench.soak -->"
+END_MARK = "<!-- end soak -->"
+
+
+def write_report_section(path: Path, r: dict[str, Any], date: str) -> bool:
+    """Replace the soak section of ``path`` between its markers (``date``: of the run); False
+    if it has none."""
+    if not path.is_file():
+        return False
+    text = path.read_text()
+    if START_MARK not in text or END_MARK not in text:
+        return False
+    body = [START_MARK, "",
+            f"`make soak` (`{r['command']}`), {date}; figures from "
+            "`results/soak.json`:", ""]
+    body += [f"- {line}" for line in summary_lines(r)]
+    missed = [n for n, t in r["targets"].items() if not t["pass"]]
+    overall = "targets missed: " + ", ".join(missed) + "." if missed else "every target met."
+    body += ["", f"Overall: {overall}", "", END_MARK]
+    head, rest = text.split(START_MARK, 1)
+    tail = rest.split(END_MARK, 1)[1]
+    path.write_text(head + "\n".join(body) + tail)
+    return True
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m bench.soak", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--duration", type=float, default=600.0, help="s, after the warm-up")
+    parser.add_argument("--warmup", type=float, default=WARMUP_S, help="s")
+    parser.add_argument("--out", type=Path, default=RESULTS, help="the JSON to write")
+    parser.add_argument("--report", default=str(REPORT),
+                        help="Markdown whose soak section is rewritten ('' = none)")
+    parser.add_argument("--keep", type=Path, help="keep the bag and node logs here")
+    parser.add_argument("--from-json", type=Path,
+                        help="no run: print and report the figures of this soak.json")
+    args = parser.parse_args(argv)
+    if args.from_json is not None:
+        result = json.loads(args.from_json.read_text())
+        for line in summary_lines(result):
+            print(line)
+        date = time.strftime("%Y-%m-%d", time.localtime(args.from_json.stat().st_mtime))
+        if args.report and write_report_section(Path(args.report), result, date):
+            print(f"updated the soak section of {args.report}")
+        return 0 if result["pass"] else 1
+    if args.duration <= 0 or args.warmup < 0:
+        parser.error("--duration must be > 0 and --warmup >= 0")
+    env = isolated_env()
+    os.environ.update(env)  # this process's rclpy (the observer) in the same domain
+    if args.keep is not None:
+        args.keep.mkdir(parents=True, exist_ok=False)
+    result = run_soak(args.duration, env=env, workdir=args.keep, warmup=args.warmup)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(result, indent=2) + "\n")
+    for line in summary_lines(result):
+        print(line)
+    print(f"wrote {args.out}")
+    if args.report and write_report_section(Path(args.report), result,
+                                            time.strftime("%Y-%m-%d")):
+        print(f"updated the soak section of {args.report}")
+    return 0 if result["pass"] else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
