@@ -26,7 +26,7 @@ help:
 	@echo "make test   - lint + tests"
 	@echo "make setup  - only create/update $(VENV) and build cdpr_msgs"
 	@echo "make lint   - ruff check, mypy on the core (pyproject.toml [tool.mypy])"
-	@echo "make bench  - speed benchmarks (policy inference, env throughput)"
+	@echo "make bench  - speed benchmarks (policy inference, env throughput, servo round trip)"
 	@echo "make soak   - 10-minute 500 Hz soak of the graph with the recorder -> results/soak.json"
 	@echo "make clean  - remove build outputs (keeps $(VENV)); distclean also removes $(VENV)"
 

@@ -20,6 +20,8 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>lifecycle_msgs</exec_depend>
   <exec_depend>cdpr_msgs</exec_depend>
   <!-- launch/demo.launch.py -->
   <exec_depend>launch</exec_depend>
@@ -35,6 +37,7 @@
   <exec_depend>python3-stable-baselines3-pip</exec_depend>
   <exec_depend>python3-sb3-contrib-pip</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
+  <exec_depend>dynamixel_sdk</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

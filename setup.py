@@ -38,6 +38,8 @@ setup(
             'command_arbiter = cdpr_ros.nodes.command_arbiter:main',
             'bag_recorder = cdpr_ros.nodes.bag_recorder:main',
             'bag_player = cdpr_ros.nodes.bag_player:main',
+            'state_estimator = cdpr_ros.nodes.state_estimator:main',
+            'servo_driver = cdpr_ros.nodes.servo_driver:main',
             'cdpr-eval = cdpr_ros.cli.eval:main',
             'cdpr-train = cdpr_ros.cli.train:main',
             'cdpr-bag = cdpr_ros.cli.bag:main',

@@ -1,4 +1,5 @@
-"""``python -m bench``: policy inference and environment throughput on this machine.
+"""``python -m bench``: policy inference, environment throughput and the servo round trip
+(``bench.servo_round_trip``) on this machine.
 
 Prints medians over repeats and the ratios between the variants measured in this same run.
 """
@@ -76,6 +77,9 @@ def main() -> int:
     parser = argparse.ArgumentParser(prog="python -m bench", description=__doc__)
     parser.add_argument("--repeat", type=int, default=7)
     parser.add_argument("--json", help="also write the figures here")
+    parser.add_argument("--no-round-trip", action="store_true",
+                        help="skip the servo round trip (bench.servo_round_trip: node processes "
+                             "over DDS, about a minute)")
     args = parser.parse_args()
     import torch
 
@@ -98,7 +102,13 @@ def main() -> int:
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(results, fh, indent=2)
-    return 0
+    if args.no_round_trip:
+        return 0
+    from bench import servo_round_trip
+
+    print("servo round trip, emulated bus (`python -m bench.servo_round_trip` writes "
+          "results/servo_round_trip.*):")
+    return servo_round_trip.main(["--out", ""])
 
 
 if __name__ == "__main__":

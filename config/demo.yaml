@@ -10,3 +10,9 @@ pid_controller:
 trajectory_publisher:
   ros__parameters:
     running: false                      # the demo starts each segment by parameter
+# The hardware side (cdpr-demo --robot servo): the same boundary over a servo bus. bus: sim is
+# the simulated bus over the core dynamics; set bus: dynamixel (and bus_config) for the robot.
+servo_driver:
+  ros__parameters:
+    initial_position: [0.5, 0.0, 1.0]   # the calibration pose, m
+    expected_command_period: 0.1

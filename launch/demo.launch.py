@@ -7,8 +7,10 @@ parameters; here the trajectory publisher runs the circle at once (``running:=fa
 and the controller is swapped with
 ``ros2 param set /command_arbiter active_controller ppo_track``.
 
-Arguments: ``policy`` (ppo_track), ``rate`` (control rate, Hz), ``running``, ``record``
-(true: record a bag) and ``bag`` (its folder; empty: ``rosbag2_<date-time>`` in the cwd).
+Arguments: ``robot`` (``sim``: sim_node; ``servo``: servo_driver, its bus as demo.yaml says,
+plus state_estimator), ``policy`` (ppo_track), ``rate`` (control rate, Hz), ``running``,
+``record`` (true: record a bag) and ``bag`` (its folder; empty: ``rosbag2_<date-time>`` in the
+cwd).
 """
 
 import os
@@ -17,7 +19,7 @@ from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument
 from launch.conditions import IfCondition
-from launch.substitutions import LaunchConfiguration
+from launch.substitutions import EqualsSubstitution, LaunchConfiguration
 from launch_ros.actions import Node
 from launch_ros.parameter_descriptions import ParameterValue
 
@@ -33,7 +35,11 @@ def generate_launch_description() -> LaunchDescription:
     recorded = [['/cdpr/state'], ['/cdpr/cable_forces'], ['/cdpr/setpoint'],
                 ['/cdpr/active_controller'], ['/cdpr/pid/cable_forces'],
                 ['/cdpr/', policy, '/cable_forces']]
+    robot = LaunchConfiguration('robot')
     return LaunchDescription([
+        DeclareLaunchArgument('robot', default_value='sim', choices=['sim', 'servo'],
+                              description='robot side: sim_node, or servo_driver + '
+                              'state_estimator'),
         DeclareLaunchArgument('policy', default_value='ppo_track',
                               description='policy of the second controller (policies/)'),
         DeclareLaunchArgument('rate', default_value='10.0', description='control rate, Hz'),
@@ -47,6 +53,13 @@ def generate_launch_description() -> LaunchDescription:
              parameters=[{'topics': recorded, 'storage': 'mcap', 'output': ParameterValue(
                  LaunchConfiguration('bag'), value_type=str)}]),
         Node(package=PACKAGE, executable='sim_node', output='screen',
+             condition=IfCondition(EqualsSubstitution(robot, 'sim')),
+             parameters=[params_file]),
+        Node(package=PACKAGE, executable='servo_driver', output='screen',
+             condition=IfCondition(EqualsSubstitution(robot, 'servo')),
+             parameters=[params_file, {'autostart': True}]),
+        Node(package=PACKAGE, executable='state_estimator', output='screen',
+             condition=IfCondition(EqualsSubstitution(robot, 'servo')),
              parameters=[params_file]),
         Node(package=PACKAGE, executable='pid_controller', output='screen',
              parameters=[params_file, {'control_rate': rate}]),

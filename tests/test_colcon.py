@@ -33,7 +33,8 @@ VENV = Path(sys.prefix)
 PY_SITE = f'lib/python{sys.version_info.major}.{sys.version_info.minor}/site-packages'
 CONSOLE_SCRIPTS = [
     'sim_node', 'pid_controller', 'policy_controller', 'trajectory_publisher',
-    'command_arbiter', 'bag_recorder', 'bag_player', 'cdpr-eval', 'cdpr-train', 'cdpr-bag',
+    'command_arbiter', 'bag_recorder', 'bag_player', 'state_estimator', 'servo_driver',
+    'cdpr-eval', 'cdpr-train', 'cdpr-bag',
 ]
 
 
@@ -128,9 +129,11 @@ NODE_ARGS = {  # executable -> extra --ros-args; the rest is each node's default
     'command_arbiter': [],
     'bag_recorder': ['-p', 'topics:=[/cdpr/state]', '-p', 'output:={tmp}/recorded'],
     'bag_player': ['-p', 'bag:={tmp}/circle_pid', '-p', 'start_paused:=true'],
+    'state_estimator': [],
+    'servo_driver': [],  # unconfigured until ~/change_state: only its services come up
 }
 CLIS = ['cdpr-eval', 'cdpr-train', 'cdpr-bag']
-COME_UP_S = 120.0  # all seven at once on a loaded 2-core machine; typically 10-20 s
+COME_UP_S = 120.0  # all of them at once on a loaded 2-core machine; typically 10-20 s
 
 
 @dataclass
@@ -166,7 +169,7 @@ def _run_env(colcon_ws, isolation: dict[str, str]) -> dict[str, str]:
 
 @pytest.fixture(scope='module')
 def installed_nodes(colcon_ws, _ros_isolation, tmp_path_factory):
-    """Start the seven installed nodes at once, list each one's parameters through a real
+    """Start the installed nodes at once, list each one's parameters through a real
     rclpy client, take one /cdpr/state message, stop them with SIGINT; return the runs."""
     import rclpy
     from cdpr_msgs.msg import EndEffectorState

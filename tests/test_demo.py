@@ -30,21 +30,34 @@ def processes_tagged(tag: str) -> list[int]:
     return found
 
 
-def start_demo(tmp_path, ros_env, duration: float):
+def start_demo(out: Path, env: dict[str, str], duration: float, robot: str = "sim"):
     tag = uuid.uuid4().hex
-    env = dict(ros_env, CDPR_TEST_TAG=tag)
+    env = dict(env, CDPR_TEST_TAG=tag)
     proc = subprocess.Popen(
         [sys.executable, "-m", "cdpr_ros.cli.demo", "--duration", str(duration), "--out",
-         str(tmp_path / "run")], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-        text=True, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+         str(out), "--robot", robot], env=env, stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT, text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     return proc, tag
 
 
-def test_demo_runs_and_reports(tmp_path, ros_env):
-    proc, tag = start_demo(tmp_path, ros_env, 40.0)
-    out, _ = proc.communicate(timeout=180)
-    assert proc.returncode == 0, out
-    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+def run_demo(out: Path, env: dict[str, str], duration: float, robot: str = "sim"):
+    """A whole demo run: (its output, summary.json, tag); asserts it exited 0."""
+    proc, tag = start_demo(out, env, duration, robot)
+    text, _ = proc.communicate(timeout=180)
+    assert proc.returncode == 0, text
+    return text, json.loads((out / "summary.json").read_text()), tag
+
+
+@pytest.fixture(scope="module")
+def sim_demo(tmp_path_factory, _ros_isolation):
+    """One 40 s demo on the simulated robot (sim_node), shared by the tests that read it."""
+    out = tmp_path_factory.mktemp("sim_demo") / "run"
+    text, summary, tag = run_demo(out, dict(os.environ, **_ros_isolation), 40.0)
+    return out, text, summary, tag
+
+
+def check_segments(summary: dict, out: str) -> None:
     segments = summary["segments"]
     assert [(s["controller"], s["trajectory"]) for s in segments] == [
         ("pid", "circle"), ("ppo_track", "circle"), ("pid", "spiral2")]
@@ -54,11 +67,36 @@ def test_demo_runs_and_reports(tmp_path, ros_env):
         assert seg["sources"] == [seg["controller"]], out  # only the active controller drove it
     assert segments[0]["rms_m"] < 0.005  # PID tracks the circle within millimetres
     assert segments[1]["rms_m"] < 0.01  # and so does the tracking policy
-    assert summary["sim_node"]["rejected"] == "0"
-    assert (tmp_path / "run" / "tracking.png").stat().st_size > 20_000
+    assert summary["robot"]["rejected"] == "0"
+
+
+def test_demo_runs_and_reports(sim_demo):
+    run, out, summary, tag = sim_demo
+    check_segments(summary, out)
+    assert summary["robot_side"] == "sim"
+    assert (run / "tracking.png").stat().st_size > 20_000
     assert "| pid " in out and "gaps" in out
     assert processes_tagged(tag) == []
-    check_bag(tmp_path / "run", summary, out)
+    check_bag(run, summary, out)
+
+
+SERVO_TOLERANCE_M = 0.002
+"""The servo side (servo_driver over the simulated bus, 12-bit encoders, + state_estimator)
+tracks each segment within this RMS of the sim_node graph: the estimate from quantised lengths
+and the filtered velocity are what the controllers see."""
+
+
+def test_servo_side_tracks_like_the_sim(sim_demo, tmp_path, ros_env):
+    """Same controllers, same configs (demo.yaml): only the robot side differs."""
+    _, _, sim, _ = sim_demo
+    out, servo, tag = run_demo(tmp_path / "run", ros_env, 40.0, "servo")
+    check_segments(servo, out)
+    assert servo["robot_side"] == "servo"
+    for s, v in zip(sim["segments"], servo["segments"], strict=True):
+        print(f"{s['controller']:>10} {s['trajectory']:<8} sim {s['rms_m'] * 1e3:.2f} mm, "
+              f"servo {v['rms_m'] * 1e3:.2f} mm")
+        assert abs(v["rms_m"] - s["rms_m"]) < SERVO_TOLERANCE_M, (s, v)
+    assert processes_tagged(tag) == []
 
 
 def check_bag(run: Path, summary: dict, out: str) -> None:
@@ -85,7 +123,7 @@ def check_bag(run: Path, summary: dict, out: str) -> None:
 
 
 def test_demo_ctrl_c_leaves_nothing_running(tmp_path, ros_env):
-    proc, tag = start_demo(tmp_path, ros_env, 60.0)
+    proc, tag = start_demo(tmp_path / "run", ros_env, 60.0)
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:
         if len(processes_tagged(tag)) >= 7:  # the demo, its five nodes and the recorder

@@ -71,7 +71,8 @@ def test_core_imports_without_ros():
     result = json.loads(run.stdout.splitlines()[-1])
     assert result["leaked"] == []
     imported = set(result["imported"])
-    for layer in ("model", "reference", "control", "rl", "evaluation", "bags"):
+    for layer in ("model", "reference", "control", "rl", "evaluation", "bags", "estimation",
+                  "hardware"):
         assert any(name.startswith(f"cdpr_ros.{layer}.") for name in imported), layer
     assert {"cdpr_ros.paths", "cdpr_ros.rl.env", "cdpr_ros.control.policy"} <= imported
     assert not any(name.startswith(ROS_SIDE) for name in imported)
@@ -207,5 +208,8 @@ def test_no_import_cycles_among_layers():
     """The layers stack: model <- reference <- control/rl <- evaluation <- cli, never back."""
     layers = layer_graph(import_graph())
     assert "cdpr_ros.model" in layers["cdpr_ros.rl"]
+    assert layers["cdpr_ros.estimation"] <= {"cdpr_ros.model"}  # the estimator: model only
+    # the servo bus: model (and safety), the package's data paths, nothing ROS
+    assert layers["cdpr_ros.hardware"] <= {"cdpr_ros.model", "cdpr_ros.safety", "cdpr_ros.paths"}
     cycle = find_cycle(layers)
     assert cycle is None, "layer cycle: " + " -> ".join(cycle or [])

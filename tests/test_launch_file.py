@@ -28,6 +28,7 @@ from _install_helpers import (
 
 LAUNCH_FILE = REPO / 'launch' / 'demo.launch.py'
 DEMO = REPO / 'cdpr_ros' / 'orchestration' / 'demo.py'
+ROBOT_SIDE = REPO / 'cdpr_ros' / 'orchestration' / 'robot_side.py'  # demo.py's robot nodes
 PACKAGE = 'cdpr_ros'
 
 
@@ -198,10 +199,11 @@ def test_launch_parameters_are_declared_by_their_node(launch, name):
 
 
 def _demo_graph() -> dict[str, tuple[set[str], bool]]:
-    """demo.py's NodeProcess calls: ``{executable: (inline parameter names, given a params
-    file)}`` (``**common`` holds its params file)."""
+    """demo.py's NodeProcess calls, its robot sides' included: ``{executable: (inline
+    parameter names, given a params file)}`` (``**common`` holds its params file)."""
     graph: dict[str, tuple[set[str], bool]] = {}
-    for call in ast.walk(ast.parse(DEMO.read_text())):
+    calls = [*ast.walk(ast.parse(DEMO.read_text())), *ast.walk(ast.parse(ROBOT_SIDE.read_text()))]
+    for call in calls:
         if _call_name(call) == 'NodeProcess':
             kw = _kwargs(call)
             params = kw.get('params')

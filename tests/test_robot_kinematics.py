@@ -10,7 +10,6 @@ from cdpr_ros.model.kinematics import (
     cable_force,
     cable_lengths,
     distribute_tensions,
-    forward_kinematics,
     jacobian,
     sample_feasible,
     static_tensions,
@@ -92,14 +91,6 @@ def test_batched_kinematics_matches_single():
     rng = np.random.default_rng(0)
     ps = rng.uniform([-1, -1, 0.2], [1, 1, 3], (5, 3))
     np.testing.assert_allclose(jacobian(A, ps), np.stack([jacobian(A, p) for p in ps]))
-
-
-def test_forward_kinematics_inverts_inverse_kinematics():
-    rng = np.random.default_rng(1)
-    for p in rng.uniform([-0.9, -1.1, 0.3], [0.9, 1.1, 2.8], (10, 3)):
-        np.testing.assert_allclose(forward_kinematics(A, cable_lengths(A, p)), p, atol=1e-9)
-    with pytest.raises(ValueError, match="expected 4"):
-        forward_kinematics(A, np.ones(3))
 
 
 def test_static_tensions_balance_gravity_within_limits():

@@ -24,6 +24,8 @@ NODE_MODULES = {
     "command_arbiter": "cdpr_ros.nodes.command_arbiter",
     "bag_recorder": "cdpr_ros.nodes.bag_recorder",
     "bag_player": "cdpr_ros.nodes.bag_player",
+    "state_estimator": "cdpr_ros.nodes.state_estimator",
+    "servo_driver": "cdpr_ros.nodes.servo_driver",
 }
 BLOCK = re.compile(r"(<!-- parameters: (\w+) -->\n).*?(<!-- end parameters -->)", re.S)
 

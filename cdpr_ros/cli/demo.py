@@ -16,6 +16,7 @@ import sys
 from pathlib import Path
 
 from cdpr_ros.orchestration.demo import run
+from cdpr_ros.orchestration.robot_side import ROBOT_SIDES
 
 
 def _interrupt(signum: int, frame: object) -> None:
@@ -29,6 +30,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--policy", default="ppo_track", help="policy for the swap segment")
     parser.add_argument("--rate", type=float, default=10.0, help="control rate, Hz")
     parser.add_argument("--out", default="runs/latest", help="output folder")
+    parser.add_argument("--robot", choices=ROBOT_SIDES, default="sim",
+                        help="robot side: sim (sim_node) or servo (servo_driver over the bus "
+                        "in config/demo.yaml + state_estimator)")
     return parser
 
 
@@ -36,7 +40,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     signal.signal(signal.SIGTERM, _interrupt)
     try:
-        return run(Path(args.out), args.policy, args.duration, args.rate)
+        return run(Path(args.out), args.policy, args.duration, args.rate, args.robot)
     except KeyboardInterrupt:
         print("\ninterrupted: all nodes stopped", file=sys.stderr)
         return 130

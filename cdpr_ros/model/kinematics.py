@@ -8,7 +8,7 @@ Conventions (REFERENCE.md): cable ``i`` runs from its exit point ``a_i`` to the 
 from __future__ import annotations
 
 import numpy as np
-from scipy.optimize import least_squares, linprog
+from scipy.optimize import linprog
 
 from cdpr_ros.model.robot import RobotDescription
 
@@ -32,29 +32,6 @@ def jacobian(anchors: np.ndarray, position: np.ndarray) -> np.ndarray:
 def cable_force(jac: np.ndarray, tensions: np.ndarray) -> np.ndarray:
     """Net cable force on the mass, ``-J^T t``: (..., n, 3), (..., n) -> (..., 3)."""
     return -np.einsum("...ij,...i->...j", jac, tensions)
-
-
-def forward_kinematics(
-    anchors: np.ndarray, lengths: np.ndarray, guess: np.ndarray | None = None
-) -> np.ndarray:
-    """End-effector position from measured cable lengths, by least squares (one robot)."""
-    lengths = np.asarray(lengths, dtype=np.float64)
-    if lengths.shape != (anchors.shape[0],):
-        raise ValueError(f"expected {anchors.shape[0]} cable lengths, got shape {lengths.shape}")
-    if not np.all(np.isfinite(lengths)) or np.any(lengths <= 0):
-        raise ValueError("cable lengths must be finite and positive")
-    if guess is None:
-        # Below the exit points' centroid: suspended robots hang under their anchors.
-        guess = anchors.mean(axis=0) - np.array([0.0, 0.0, lengths.mean()])
-    sol = least_squares(
-        lambda p: cable_lengths(anchors, p) - lengths,
-        np.asarray(guess, dtype=np.float64),
-        jac=lambda p: jacobian(anchors, p),
-        xtol=1e-14,
-        ftol=1e-14,
-        gtol=1e-14,
-    )
-    return sol.x
 
 
 def _tension_line(jac: np.ndarray, wrench: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

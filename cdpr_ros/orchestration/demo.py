@@ -1,7 +1,9 @@
 """The demo run (``make demo``, ``python -m cdpr_ros.cli.demo``): the whole simulated graph as
 separate processes, one run, one report.
 
-Starts sim_node, pid_controller, policy_controller, trajectory_publisher and command_arbiter
+Starts the robot side (``sim_node``, or with ``robot="servo"`` ``servo_driver`` and
+``state_estimator``: :mod:`cdpr_ros.orchestration.robot_side`), pid_controller,
+policy_controller, trajectory_publisher and command_arbiter
 (installed executables, ``config/demo.yaml``), then drives segments through ROS parameters:
 PID on the circle, a runtime swap to the RL policy on the circle, then PID on a spiral.
 A bag_recorder, started first and stopped last, records the run into ``<out>/bag`` (MCAP).
@@ -23,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from cdpr_ros.orchestration.graph import Graph, GraphClient, NodeProcess, wait_until
+from cdpr_ros.orchestration.robot_side import STATUS_NAMES, robot_side_nodes
 from cdpr_ros.paths import config_dir
 from cdpr_ros.plotting import pyplot
 from cdpr_ros.reference.trajectories import DEFAULT_PERIODS, make_timed
@@ -45,22 +48,23 @@ def default_segments(policy: str, duration: float) -> list[Segment]:
     return [Segment(s.controller, s.trajectory, round(s.period * scale, 2)) for s in base]
 
 
-def gap_count(diagnostics: list[tuple[float, Any]], before: float) -> int:
-    """The sim's gap counter as last reported before ``before`` (monotonic s). The sim reports
-    at once on every gap, so the counter is exact at segment boundaries."""
+def gap_count(diagnostics: list[tuple[float, Any]], before: float,
+              status_name: str = STATUS_NAMES["sim"]) -> int:
+    """The robot's gap counter as last reported before ``before`` (monotonic s). The robot
+    reports at once on every gap, so the counter is exact at segment boundaries."""
     count = 0
     for t, msg in diagnostics:
         if t >= before:
             break
         for status in msg.status:
-            if status.name == "cdpr/sim_node":
+            if status.name == status_name:
                 count = int({kv.key: kv.value for kv in status.values}["gaps"])
     return count
 
 
 def segment_metrics(seg: Segment, t0: int, end: float, states: dict[int, np.ndarray],
                     commands: list[tuple[float, Any]], diagnostics: list[tuple[float, Any]],
-                    rate: float) -> dict:
+                    rate: float, status_name: str = STATUS_NAMES["sim"]) -> dict:
     """Over the commands computed from states stamped from ``t0`` (ROS time, ns) on and
     received before ``end`` (monotonic s, the next request): timed RMS / max at those control
     instants, their count, and the gaps the sim counted meanwhile (control periods the robot
@@ -79,7 +83,8 @@ def segment_metrics(seg: Segment, t0: int, end: float, states: dict[int, np.ndar
             refs.append(ref)
             times.append((stamp - t0) * 1e-9)
     start = inside[0][0] if inside else end
-    gaps = int(gap_count(diagnostics, end)) - int(gap_count(diagnostics, start))
+    gaps = (int(gap_count(diagnostics, end, status_name))
+            - int(gap_count(diagnostics, start, status_name)))
     sources = sorted({m.controller for _, m in inside})
     return {
         "controller": seg.controller, "trajectory": seg.trajectory, "period_s": seg.period,
@@ -91,11 +96,12 @@ def segment_metrics(seg: Segment, t0: int, end: float, states: dict[int, np.ndar
     }
 
 
-def sim_counters(diagnostics: list[tuple[float, Any]]) -> dict[str, str]:
-    """The sim's own last report: commands, rejected, clipped, gaps (whole run)."""
+def sim_counters(diagnostics: list[tuple[float, Any]],
+                 status_name: str = STATUS_NAMES["sim"]) -> dict[str, str]:
+    """The robot's own last report: commands, rejected, clipped, gaps (whole run)."""
     for _, msg in reversed(diagnostics):
         for status in msg.status:
-            if status.name == "cdpr/sim_node":
+            if status.name == status_name:
                 return {kv.key: kv.value for kv in status.values}
     return {}
 
@@ -145,14 +151,18 @@ def plot(path: Path, rows: list[dict]) -> None:
 
 
 def run(out: Path, policy: str = "ppo_track", duration: float = 60.0,
-        rate: float = 10.0) -> int:
+        rate: float = 10.0, robot: str = "sim") -> int:
     """One demo run into ``out``: about ``duration`` s of segments (``policy`` for the swap,
-    controllers at ``rate`` Hz); prints the report and returns 0."""
+    controllers at ``rate`` Hz, the robot side ``robot``: sim or servo); prints the report and
+    returns 0."""
     from cdpr_msgs.msg import CableForces, EndEffectorState, TrajectorySetpoint
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
     from cdpr_ros.ros.conversions import stamp_to_ns, xyz
+
+    if robot not in STATUS_NAMES:
+        raise ValueError(f"robot side {robot!r}: expected one of {', '.join(STATUS_NAMES)}")
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -171,7 +181,8 @@ def run(out: Path, policy: str = "ppo_track", duration: float = 60.0,
         # closes its bag once every other node has stopped
         recorder = graph.add(NodeProcess("bag_recorder", log_dir=out / "logs", params={
             "topics": recorded_topics(policy), "output": str(bag), "storage": "mcap"}))
-        graph.add(NodeProcess("sim_node", **common))
+        for node in robot_side_nodes(robot, **common):
+            graph.add(node)
         graph.add(NodeProcess("pid_controller", params={"control_rate": rate}, **common))
         graph.add(NodeProcess("policy_controller", node_name=policy,
                               params={"policy": policy, "controller_name": policy,
@@ -188,7 +199,8 @@ def run(out: Path, policy: str = "ppo_track", duration: float = 60.0,
         # shows every reader of cdpr/setpoint: the two controllers, the recorder, this client.
         wait_until(lambda: client.node.count_subscribers("/cdpr/setpoint") >= 4, 30,
                    "the controllers to subscribe to cdpr/setpoint", graph)
-        print("graph up: sim_node, pid_controller, policy_controller "
+        side = "sim_node" if robot == "sim" else "servo_driver + state_estimator"
+        print(f"graph up: {side}, pid_controller, policy_controller "
               f"({policy}), trajectory_publisher, command_arbiter; recording {bag}")
         starts: list[int] = []
         ends: list[float] = []
@@ -234,7 +246,8 @@ def run(out: Path, policy: str = "ppo_track", duration: float = 60.0,
     if not recorded:
         print(f"warning: bag_recorder failed, no bag (see {recorder.log_path})", file=sys.stderr)
     states = {stamp_to_ns(m.header.stamp): xyz(m.position) for _, m in states_raw}
-    rows = [segment_metrics(seg, t0, t1, states, commands, diagnostics, rate)
+    rows = [segment_metrics(seg, t0, t1, states, commands, diagnostics, rate,
+                            STATUS_NAMES[robot])
             for seg, t0, t1 in zip(segments, starts, ends, strict=True)]
     print()
     print(f"| {'controller':<12} | {'trajectory':<10} | rate (Hz) | RMS (mm) | max (mm) | "
@@ -248,10 +261,11 @@ def run(out: Path, policy: str = "ppo_track", duration: float = 60.0,
     plot(out / "tracking.png", rows)
     summary = {"segments": [{k: v for k, v in r.items() if not k.startswith("_")}
                             for r in rows],
-               "sim_node": sim_counters(diagnostics), "bag": str(bag) if recorded else None}
+               "robot_side": robot, "robot": sim_counters(diagnostics, STATUS_NAMES[robot]),
+               "bag": str(bag) if recorded else None}
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    sim = summary["sim_node"]
-    print(f"\nsim_node over the whole run: {sim.get('commands')} commands, "
+    sim = summary["robot"]
+    print(f"\n{STATUS_NAMES[robot]} over the whole run: {sim.get('commands')} commands, "
           f"{sim.get('gaps')} gaps, {sim.get('rejected')} rejected, {sim.get('clipped')} clipped")
     print(f"wrote {out / 'summary.json'} and {out / 'tracking.png'}")
     if recorded:

@@ -35,3 +35,14 @@ MARKER_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
 # E-stop: reliable, a few deep, so a press in a burst of traffic is never dropped.
 ESTOP_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                        history=HistoryPolicy.KEEP_LAST, durability=DurabilityPolicy.VOLATILE)
+
+# Cable states (sensor_msgs/JointState), from the servo driver to the state estimator: names
+# cable_0 .. cable_{n-1} in cable order, position = cable length (m), velocity = length rate
+# (m/s), effort = tension (N); header.stamp = when the encoders were sampled. The QoS is
+# STATE_QOS's, for the same reasons: each sample becomes one EndEffectorState, so a lost sample
+# is a lost state (in lockstep, a lost period): reliable; keep-last 5 = 50 ms at 100 Hz, so a
+# stalled estimator resumes on recent samples, never on a backlog.
+CABLE_STATES_TOPIC = "cdpr/cable_states"
+CABLE_STATES_QOS = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE,
+                              history=HistoryPolicy.KEEP_LAST,
+                              durability=DurabilityPolicy.VOLATILE)
