@@ -38,6 +38,7 @@
   <exec_depend>python3-sb3-contrib-pip</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
   <exec_depend>dynamixel_sdk</exec_depend>
+  <exec_depend>python3-qpsolvers-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

@@ -19,6 +19,7 @@ README = Path(__file__).resolve().parents[1] / "README.md"
 NODE_MODULES = {
     "sim_node": "sim_node.sim_node",
     "pid_controller": "cdpr_ros.nodes.pid_controller",
+    "model_based_controller": "cdpr_ros.nodes.model_based_controller",
     "policy_controller": "cdpr_ros.nodes.policy_controller",
     "trajectory_publisher": "cdpr_ros.nodes.trajectory_publisher",
     "command_arbiter": "cdpr_ros.nodes.command_arbiter",

@@ -1,22 +1,36 @@
-"""``cdpr-eval``: tune PID gains and evaluate controllers in both protocols.
+"""``cdpr-eval``: tune controller gains and evaluate controllers in both protocols.
 
     cdpr-eval tune --dt 0.1 0.05                      # writes config/pid_gains.yaml
+    cdpr-eval tune --controller model_based           # writes config/model_based_gains.yaml
     cdpr-eval table --controllers pid trpo --protocol both --out results/
+    cdpr-eval paper-table --authors-models DIR        # the authors' models, paper-exact plant
+    cdpr-eval foreign MODEL.zip --algo trpo --obs 9 --action continuous --dt 0.1 \
+        --plant paper_exact --points 120               # any SB3 zip, its spaces declared
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
-from cdpr_ros.evaluation.experiments import EXPERIMENTS, available_controllers
+from cdpr_ros.evaluation.experiments import (
+    EXPERIMENTS,
+    available_controllers,
+    evaluate_foreign,
+    paper_exact_table,
+)
+from cdpr_ros.evaluation.foreign import ACTION_TYPES, OBSERVATION_LAYOUTS, ForeignSpaces
 from cdpr_ros.evaluation.runs import write_protocol_table
+from cdpr_ros.evaluation.tuning import TUNABLE
+from cdpr_ros.model.dynamics import PLANT_MODES
 from cdpr_ros.model.robot import load_robot
-from cdpr_ros.paths import config_dir
 from cdpr_ros.reference.trajectories import PAPER_TRAJECTORIES
+from cdpr_ros.rl.algorithms import ALGORITHMS
 from cdpr_ros.rl.manifest import PolicyError
 
+AUTHORS_MODELS_ENV = "CDPR_AUTHORS_MODELS"
 RESULTS_HELP = {"paper": "Table 1 (waypoint protocol) beside the paper's numbers",
                 "tracking": "timed tracking table at 10 Hz",
                 "sweep": "dt sweep with a fixed time budget (PID re-tuned per dt)",
@@ -27,16 +41,16 @@ RESULTS_HELP = {"paper": "Table 1 (waypoint protocol) beside the paper's numbers
 
 
 def _cmd_tune(args: argparse.Namespace) -> int:
-    from cdpr_ros.control.gains import save_gains
-    from cdpr_ros.evaluation.tuning import tune_pid
+    from cdpr_ros.control.gains import default_gains_file, save_gains
+    from cdpr_ros.evaluation.tuning import tune
 
     robot = load_robot(args.robot)
-    out = args.out or config_dir() / "pid_gains.yaml"
+    out = args.out or default_gains_file(args.controller)
     table = {}
     for dt in args.dt:
-        gains, cost = tune_pid(robot, dt, args.mode, max_evals=args.evals)
-        print(f"dt={dt:g} s: kp={gains.kp:.3f} ki={gains.ki:.3f} kd={gains.kd:.3f} "
-              f"(tuning cost {cost:.5f} m)")
+        gains, cost = tune(args.controller, robot, dt, args.mode, max_evals=args.evals)
+        print(f"{args.controller} dt={dt:g} s: kp={gains.kp:.3f} ki={gains.ki:.3f} "
+              f"kd={gains.kd:.3f} (tuning cost {cost:.5f} m)", flush=True)
         table[dt] = (gains, cost)
     save_gains(out, table, args.mode)
     print(f"wrote {out}")
@@ -68,13 +82,74 @@ def _cmd_results(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_physical_limit(args: argparse.Namespace) -> int:
+    from cdpr_ros.evaluation.physical_limit import physical_limit_table
+
+    args.out.mkdir(parents=True, exist_ok=True)
+    physical_limit_table(args.out, args.controllers, args.mode)
+    print((args.out / "physical_limit.md").read_text())
+    return 0
+
+
+def _cmd_paper_table(args: argparse.Namespace) -> int:
+    folder = args.authors_models or os.environ.get(AUTHORS_MODELS_ENV)
+    if not folder:
+        raise ValueError(f"--authors-models is required (or set {AUTHORS_MODELS_ENV}): the "
+                         f"folder holding the authors' notebooks/models/ files")
+    paper_exact_table(args.out, Path(folder), args.controllers, args.gains)
+    print((args.out / "paper_exact_table.md").read_text())
+    return 0
+
+
+def _cmd_foreign(args: argparse.Namespace) -> int:
+    if args.action == "discrete" and args.levels is None:
+        raise ValueError("--levels is required with --action discrete (levels per cable)")
+    if args.action == "continuous" and args.levels is not None:
+        raise ValueError("--levels is for --action discrete only")
+    spaces = ForeignSpaces(obs_dim=args.obs, action=args.action, levels=args.levels,
+                           dt=args.dt, plant=args.plant)
+    protocols = ("waypoint", "timed") if args.protocol == "both" else (args.protocol,)
+    _, markdown = evaluate_foreign(args.model, args.algo, spaces, args.trajectories,
+                                   args.points, protocols, args.out)
+    print(markdown)
+    return 0
+
+
+def _add_foreign(sub: argparse._SubParsersAction) -> None:
+    cmd = sub.add_parser(
+        "foreign", help="evaluate an SB3 / sb3-contrib zip that no manifest lists",
+        description="Evaluate a local SB3 / sb3-contrib zip (or its unzipped folder) with its "
+                    "spaces declared by the flags below. Loading unpickles the zip: use it "
+                    "only on a file you trust. The nodes never load a zip.")
+    cmd.add_argument("model", type=Path, help="the zip (or unzipped model folder)")
+    cmd.add_argument("--algo", required=True, choices=ALGORITHMS)
+    cmd.add_argument("--obs", required=True, type=int, choices=sorted(OBSERVATION_LAYOUTS),
+                     help="; ".join(f"{k}: {v}" for k, v in OBSERVATION_LAYOUTS.items()))
+    cmd.add_argument("--action", required=True, choices=ACTION_TYPES,
+                     help="continuous: Box in [-1, 1] onto 0..max tension; discrete: levels")
+    cmd.add_argument("--levels", type=int, default=None, help="tension levels per cable "
+                     "(discrete)")
+    cmd.add_argument("--dt", required=True, type=float, help="control period (s)")
+    cmd.add_argument("--plant", required=True, choices=PLANT_MODES)
+    cmd.add_argument("--trajectories", nargs="+", default=list(PAPER_TRAJECTORIES),
+                     choices=PAPER_TRAJECTORIES, help="run in this order on one plant")
+    cmd.add_argument("--points", type=int, default=None,
+                     help="spiral points per segment (default 60; the paper's TRPO: 120)")
+    cmd.add_argument("--protocol", default="waypoint", choices=["waypoint", "timed", "both"])
+    cmd.add_argument("--out", type=Path, default=None, help="write <OUT>.json and <OUT>.md")
+    cmd.set_defaults(func=_cmd_foreign)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="cdpr-eval", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--robot", default="cdpr4", help="robot name or YAML path")
     sub = parser.add_subparsers(dest="command", required=True)
 
-    tune = sub.add_parser("tune", help="tune PID gains per control period")
+    tune = sub.add_parser("tune", help="tune a controller's gains per control period")
+    tune.add_argument("--controller", default="pid", choices=sorted(TUNABLE),
+                      help="which controller's gains (default pid); written to "
+                           "config/<controller>_gains.yaml unless --out")
     tune.add_argument("--dt", type=float, nargs="+", default=[0.1])
     tune.add_argument("--mode", default="fine", choices=["fine", "paper"])
     tune.add_argument("--evals", type=int, default=80, help="cost evaluations per dt")
@@ -89,7 +164,8 @@ def build_parser() -> argparse.ArgumentParser:
     table.add_argument("--dt", type=float, default=0.1)
     table.add_argument("--mode", default="fine", choices=["fine", "paper"])
     table.add_argument("--points", type=int, default=None, help="spiral points per segment")
-    table.add_argument("--gains", type=Path, default=None, help="tuned PID gains YAML")
+    table.add_argument("--gains", type=Path, default=None,
+                       help="tuned PID gains YAML (model_based reads its own table)")
     table.add_argument("--out", type=Path, default=Path("results"))
     table.add_argument("--no-plots", action="store_true")
     table.set_defaults(func=_cmd_table)
@@ -101,6 +177,27 @@ def build_parser() -> argparse.ArgumentParser:
         cmd.add_argument("--mode", default="fine", choices=["fine", "paper"])
         cmd.add_argument("--out", type=Path, default=Path("results"))
         cmd.set_defaults(func=_cmd_results)
+
+    limit = sub.add_parser("physical-limit", help="timed tracking of the model-based "
+                           "controller beside others, under model errors and in the other "
+                           "plant (results/physical_limit.*)")
+    limit.add_argument("--controllers", nargs="+",
+                       default=["pid", "model_based", "trpo_track", "ppo_track"])
+    limit.add_argument("--mode", default="fine", choices=["fine", "paper"])
+    limit.add_argument("--out", type=Path, default=Path("results"))
+    limit.set_defaults(func=_cmd_physical_limit)
+
+    paper = sub.add_parser("paper-table", help="Table 1 in the paper-exact plant: the authors' "
+                           "models (a folder you give) and ours, in the authors' order")
+    paper.add_argument("--authors-models", default=None,
+                       help=f"folder of the authors' notebooks/models/ files (default: "
+                            f"${AUTHORS_MODELS_ENV})")
+    paper.add_argument("--controllers", nargs="+", default=[],
+                       help="ours to run beside them (default: none)")
+    paper.add_argument("--gains", type=Path, default=None, help="tuned PID gains YAML")
+    paper.add_argument("--out", type=Path, default=Path("results"))
+    paper.set_defaults(func=_cmd_paper_table)
+    _add_foreign(sub)
     return parser
 
 

@@ -1,23 +1,42 @@
-"""The research results (``cdpr-eval paper | tracking | sweep | robustness | all``).
+"""The research results (``cdpr-eval paper | tracking | sweep | robustness | all``, and
+``cdpr-eval paper-table``).
 
 Every controller gets the same plant (fine physics unless ``--mode paper``), the same 0-15 N
 limits and the same budget; PID gains come from the tuned table (``cdpr-eval tune``), tuned
-on trajectories that are not evaluated here.
+on trajectories that are not evaluated here. :func:`paper_exact_table` runs the authors'
+published models (not shipped: a folder the user gives) in the ``paper_exact`` plant, in the
+authors' order, with the paper's point counts, and our controllers beside them.
 """
 
 from __future__ import annotations
 
 import json
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
-from cdpr_ros.evaluation.reporting import write_table
-from cdpr_ros.evaluation.runs import evaluate
+from cdpr_ros.control.base import Controller
+from cdpr_ros.evaluation.foreign import (
+    OBSERVATION_LAYOUTS,
+    ForeignSpaces,
+    load_foreign_controller,
+    weights_sha256,
+)
+from cdpr_ros.evaluation.protocols import run_in_authors_order, run_timed
+from cdpr_ros.evaluation.reporting import markdown_table, millimetres, write_table
+from cdpr_ros.evaluation.runs import evaluate, make_controller
 from cdpr_ros.model.dynamics import Realism
-from cdpr_ros.model.robot import load_robot
+from cdpr_ros.model.robot import RobotDescription, load_robot
 from cdpr_ros.plotting import pyplot
-from cdpr_ros.reference.trajectories import PAPER_TRAJECTORIES
+from cdpr_ros.reference.trajectories import (
+    DEFAULT_PERIODS,
+    PAPER_TRAJECTORIES,
+    make_timed,
+    waypoints,
+)
 from cdpr_ros.rl.manifest import read_manifest
+from cdpr_ros.rl.task import TaskConfig
 
 CONTROLLER_ORDER = ("ddpg", "td3", "ppo", "ppo_discrete", "trpo", "trpo_track", "ppo_track",
                     "ppo_track_slow", "pid")
@@ -34,6 +53,42 @@ PAPER_ROW = {"ddpg": "ddpg", "td3": "ddpg", "ppo": "ppo", "ppo_discrete": "ppo",
              "ppo_track": "ppo", "ppo_track_slow": "ppo", "trpo": "trpo", "trpo_track": "trpo",
              "pid": "pid"}
 SWEEP_DTS = (0.02, 0.05, 0.1, 0.2, 0.3, 0.5)
+
+
+@dataclass(frozen=True)
+class AuthorsModel:
+    """One of the authors' published models (their repository, ``notebooks/models/<file>``),
+    as their notebook 11 evaluated it, and the RMS (m) it printed (Table 1 rounds it)."""
+
+    file: str
+    algo: str
+    spaces: ForeignSpaces
+    spiral_points: int
+    paper_row: str
+    notebook_rms_m: dict[str, float]
+
+
+_PAPER_EXACT = ForeignSpaces(obs_dim=9, action="continuous", dt=0.1, plant="paper_exact")
+AUTHORS_MODELS: dict[str, AuthorsModel] = {
+    "authors_trpo": AuthorsModel(
+        "trpo_cdpr4_model.zip", "trpo", _PAPER_EXACT, 120, "trpo",
+        {"circle": 0.007487804371173503, "spiral1": 0.007870396181250988,
+         "spiral2": 0.008414436239584494}),
+    "authors_ppo": AuthorsModel(
+        "ppo_cdpr4_model_3m_timesteps.zip", "ppo",
+        ForeignSpaces(obs_dim=9, action="discrete", levels=11, dt=0.1, plant="paper_exact"),
+        60, "ppo",
+        {"circle": 0.011269100794532498, "spiral1": 0.012525665302180671,
+         "spiral2": 0.013252281175755368}),
+    # the paper's "DDPG" (SB3's TD3); its file is not in the public repository's history
+    "authors_td3": AuthorsModel(
+        "mi93o31c/ddpg_cdpr4_model.zip", "td3", _PAPER_EXACT, 60, "ddpg",
+        {"circle": 0.00980724650068434, "spiral1": 0.023572285235552465,
+         "spiral2": 0.011420806107047344}),
+}
+# the paper's point counts: the circle's waypoints; spiral points per segment for our controllers
+PAPER_CIRCLE_POINTS = 20
+PAPER_SPIRAL_POINTS = (60, 120)
 CONDITIONS = {
     "nominal": Realism(),
     "mass +20 %": Realism(mass_error=0.2),
@@ -175,6 +230,133 @@ def policy_metrics(out: Path, controllers: list[str], mode: str) -> dict:
         print(f"{name}: {metrics}")
     write_manifest(policies_dir(), data)
     return data
+
+
+def _authors_order_rows(label: str, controller: Controller, robot: RobotDescription,
+                        config: TaskConfig, spiral_points: int) -> list[dict[str, Any]]:
+    """Rows of one run in the authors' order; the circle's has no spiral points."""
+    trajectories = {"circle": waypoints("circle", PAPER_CIRCLE_POINTS),
+                    "spiral1": waypoints("spiral1", spiral_points),
+                    "spiral2": waypoints("spiral2", spiral_points)}
+    results = run_in_authors_order(controller, robot, trajectories, config)
+    return [{"controller": label, "trajectory": name,
+             "spiral_points": None if name == "circle" else spiral_points, **res.summary()}
+            for name, res in results.items()]
+
+
+def paper_exact_table(out: Path, authors_dir: Path, controllers: list[str],
+                      gains: Path | None = None) -> dict:
+    """Table 1 in the ``paper_exact`` plant, waypoint protocol in the authors' order (hover
+    test, circle, spiral 1, spiral 2 on one plant): the authors' models found in
+    ``authors_dir`` (:data:`AUTHORS_MODELS`; a zip or its unzipped folder) with their point
+    counts, beside the RMS their notebook printed and the paper's; then each of
+    ``controllers`` (names, as ``cdpr-eval table`` takes them) with spirals of 60 and of 120
+    points per segment. Writes ``<out>/paper_exact_table.{json,md}``."""
+    if not authors_dir.is_dir():
+        raise FileNotFoundError(f"authors' models folder not found: {authors_dir}")
+    robot = load_robot()
+    rows: list[dict[str, Any]] = []
+    models: dict[str, dict[str, Any]] = {}
+    for label, model in AUTHORS_MODELS.items():
+        path = authors_dir / model.file
+        if not path.exists() and path.with_suffix("").is_dir():  # the zip, unzipped
+            path = path.with_suffix("")
+        if not path.exists():
+            models[label] = {"file": model.file, "found": False}
+            continue
+        models[label] = {"file": path.relative_to(authors_dir).as_posix(), "found": True,
+                         "algo": model.algo, "weights_sha256": weights_sha256(path)}
+        controller = load_foreign_controller(path, model.algo, robot, model.spaces, label)
+        for row in _authors_order_rows(label, controller, robot, model.spaces.task_config(),
+                                       model.spiral_points):
+            row["notebook_rms_m"] = model.notebook_rms_m[row["trajectory"]]
+            row["paper_rms_m"] = PAPER_TABLE[model.paper_row][row["trajectory"]]
+            rows.append(row)
+    if not rows:
+        raise FileNotFoundError(
+            f"none of the authors' models is in {authors_dir}: looked for "
+            f"{', '.join(m.file for m in AUTHORS_MODELS.values())}")
+    config = TaskConfig(dt=0.1, mode="paper_exact")
+    for name in controllers:
+        for i, points in enumerate(PAPER_SPIRAL_POINTS):
+            ours = make_controller(name, robot, 0.1, gains)
+            session = _authors_order_rows(name, ours, robot, config, points)
+            rows += session if i == 0 else session[1:]  # the circle run is the same each time
+    notes = [
+        "Plant paper_exact: the authors' explicit Euler at dt = 0.1 s, the Jacobian of each "
+        "trajectory's first step at the position the run before ended, the state stored as "
+        "float32 after every step, a step that reaches the target and leaves the bounds "
+        "counted as reached.",
+        "Waypoint protocol as the authors ran it (their notebook 11): per controller one "
+        "plant, a 499-step hover test from (0, 0, 1) towards (0, 0, 2), then the circle "
+        f"({PAPER_CIRCLE_POINTS} points), spiral 1 and spiral 2 in that order; up to 32 steps "
+        "per waypoint or until within 1 cm on every axis; RMS over [0, e_1, ..., e_K].",
+        "Spiral points per segment: 120 for the authors' TRPO, 60 for their PPO and TD3, as "
+        "in the paper; both for ours. notebook_rms_m: what the authors' notebook printed for "
+        "the same model; paper_rms_m: Table 1 of the paper (rounded to 0.1 mm).",
+        "Authors' models not found in the folder are left out (see models); the paper's PID "
+        "row came from another set-up and is not reproduced here.",
+    ]
+    for kind in ("pid", "model_based"):
+        if kind in controllers:
+            notes.append(f"{kind}: the gains of {gains or f'config/{kind}_gains.yaml'} at "
+                         "dt = 0.1 s (the file's mode says which plant they were tuned in).")
+    command = ("cdpr-eval paper-table --authors-models <folder>"
+               + (f" --controllers {' '.join(controllers)}" if controllers else "")
+               + (f" --gains {gains}" if gains else ""))
+    table = {"command": command, "protocol": "waypoint, authors' order",
+             "plant": "paper_exact", "dt": 0.1, "steps_per_waypoint": 32, "models": models,
+             "rows": rows, "notes": notes}
+    write_table(out / "paper_exact_table", table,
+                [("controller", "controller"), ("trajectory", "trajectory"),
+                 ("spiral_points", "spiral points"), ("rms_m", "RMS (mm)"),
+                 ("notebook_rms_m", "authors' notebook (mm)"), ("paper_rms_m", "paper (mm)"),
+                 ("max_m", "max (mm)"), ("sim_time_s", "sim time (s)"), ("reached", "reached")],
+                "Table 1 in the paper-exact plant, the authors' order", notes,
+                formats=dict.fromkeys(("rms_m", "notebook_rms_m", "paper_rms_m", "max_m"),
+                                      millimetres))
+    return table
+
+
+FOREIGN_COLUMNS = [("controller", "controller"), ("protocol", "protocol"),
+                   ("trajectory", "trajectory"), ("rms_m", "RMS (mm)"), ("max_m", "max (mm)"),
+                   ("sim_time_s", "sim time (s)"), ("reached", "reached")]
+
+
+def evaluate_foreign(path: Path, algo: str, spaces: ForeignSpaces,
+                     trajectories: list[str], spiral_points: int | None = None,
+                     protocols: tuple[str, ...] = ("waypoint",),
+                     out_stem: Path | None = None) -> tuple[dict, str]:
+    """A foreign SB3 zip (:mod:`cdpr_ros.evaluation.foreign`) in ``spaces.plant`` at
+    ``spaces.dt``: the waypoint protocol on ``trajectories`` in that order on one plant (in
+    the paper_exact plant after the authors' hover test, as they ran it), and / or timed
+    tracking. Returns the table and its Markdown; writes ``<out_stem>.{json,md}`` if given."""
+    robot = load_robot()
+    controller = load_foreign_controller(path, algo, robot, spaces)
+    config = spaces.task_config()
+    rows: list[dict[str, Any]] = []
+    if "waypoint" in protocols:
+        points = {name: waypoints(name, None if name == "circle" else spiral_points)
+                  for name in trajectories}
+        results = run_in_authors_order(controller, robot, points, config,
+                                       hover_test=spaces.plant == "paper_exact")
+        rows += [{"controller": controller.name, "protocol": "waypoint", "trajectory": name,
+                  **res.summary()} for name, res in results.items()]
+    if "timed" in protocols:
+        for name in trajectories:
+            timed = run_timed(controller, robot, make_timed(name, period=DEFAULT_PERIODS[name]),
+                              spaces.dt, spaces.plant)
+            rows.append({"controller": controller.name, "protocol": "timed", "trajectory": name,
+                         **timed.summary()})
+    table = {"file": str(path), "algo": algo, "plant": spaces.plant, "dt": spaces.dt,
+             "observation": f"{spaces.obs_dim}-D ({OBSERVATION_LAYOUTS[spaces.obs_dim]})",
+             "action": spaces.action, "levels": spaces.levels,
+             "spiral_points": spiral_points or 60, "rows": rows}
+    title = f"{path.name}: {algo}, {spaces.plant} plant, dt = {spaces.dt:g} s"
+    formats = dict.fromkeys(("rms_m", "max_m"), millimetres)
+    if out_stem is not None:
+        write_table(out_stem, table, FOREIGN_COLUMNS, title, formats=formats)
+    return table, markdown_table(rows, FOREIGN_COLUMNS, title, formats=formats)
 
 
 Experiment = Callable[[Path, list[str], str], dict]

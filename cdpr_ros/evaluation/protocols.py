@@ -6,6 +6,11 @@ each next waypoint run until the task terminates (within tolerance on every axis
 bounds) or ``max_steps`` pass; record ``|p - w_k|``; RMS over the errors with a leading 0.
 Velocity is kept between waypoints. Timed tracking moves the reference in time at the control
 period and scores ``|p(t) - p_ref(t)|`` at every control instant over a budget in seconds.
+
+:func:`run_in_authors_order` is the waypoint protocol as the authors ran it (notebook 11 of
+their repository), for the ``paper_exact`` plant: one env per model, first a hover test
+(:func:`run_hover_test`), then the circle and the spirals in that order, each started where the
+previous run left the Jacobian.
 """
 
 from __future__ import annotations
@@ -100,14 +105,20 @@ def run_waypoints(
     points: np.ndarray,
     config: TaskConfig | None = None,
     seed: int | None = 0,
+    task: CDPRTask | None = None,
 ) -> WaypointResult:
-    """The paper's waypoint protocol (``config.max_steps`` steps per waypoint)."""
+    """The paper's waypoint protocol (``config.max_steps`` steps per waypoint), on ``task``
+    (one robot) if given, so that a run starts where the run before left the plant (its
+    Jacobian in paper_exact mode), else on a new one."""
     config = config or TaskConfig()
     points = np.asarray(points, dtype=np.float64)
     # time in control steps; the task's termination (arrived or out of bounds) moves on
     sequencer = WaypointSequencer(points, config.tolerance, budget=config.max_steps)
     sequencer.restart(now=0)
-    task = CDPRTask(robot, config, n=1, seed=seed)
+    if task is None:
+        task = CDPRTask(robot, config, n=1, seed=seed)
+    elif task.n != 1 or task.config != config:
+        raise ValueError("run_waypoints needs a one-robot task with the same config")
     task.set_state(points[0][None], np.zeros((1, 3)), target=sequencer.target[None])
     controller.reset()
     errors = [0.0]
@@ -132,6 +143,58 @@ def run_waypoints(
         times.append(steps * config.dt)
     return WaypointResult(np.array(errors), np.array(times), np.array(positions), reached, steps,
                           config.dt, saturated)
+
+
+# The authors' hover test (notebook 11, ``system``): from (0, 0, 1) at rest to (0, 0, 2), 499 steps.
+HOVER_START = (0.0, 0.0, 1.0)
+HOVER_TARGET = (0.0, 0.0, 2.0)
+HOVER_STEPS = 499
+
+
+def run_hover_test(controller: Controller, task: CDPRTask, start: tuple[float, ...] = HOVER_START,
+                   target: tuple[float, ...] = HOVER_TARGET, steps: int = HOVER_STEPS) -> int:
+    """The run the authors made with each model before its trajectories, on ``task``: from
+    ``start`` at rest (the Jacobian there too, where their env was built) towards ``target``
+    until the task terminates, then on for the rest of ``steps`` whatever happens, the first of
+    those commands computed from an all-zero state and target (their loop passes an unfilled
+    row of its state log). It matters for what follows only through where it leaves the
+    Jacobian of the paper_exact plant. Returns the step that terminated the first phase."""
+    zero = np.zeros(3)
+    task.set_state(np.asarray(start)[None], np.zeros((1, 3)), target=np.asarray(target)[None],
+                   keep_jacobian=False)
+    controller.reset()
+    dt = task.config.dt
+    first_phase = steps
+    for k in range(steps):
+        if k == first_phase:
+            state, setpoint = State(zero, zero), Setpoint(zero)
+        else:
+            p, v = task.plant.observe()
+            state, setpoint = State(p[0], v[0]), Setpoint(task.target[0].copy())
+        tensions = controller.compute(state, setpoint, dt)
+        terminated = task.step_tensions(np.asarray(tensions)[None])[2]
+        if first_phase == steps and terminated[0]:
+            first_phase = k + 1
+    return first_phase
+
+
+def run_in_authors_order(
+    controller: Controller,
+    robot: RobotDescription,
+    trajectories: dict[str, np.ndarray],
+    config: TaskConfig | None = None,
+    hover_test: bool = True,
+) -> dict[str, WaypointResult]:
+    """The waypoint protocol on ``trajectories`` (name -> points, run in that order) on one
+    plant, after :func:`run_hover_test`: as the authors evaluated each model. In the
+    ``paper_exact`` plant each trajectory's first step uses the Jacobian of where the run
+    before it ended; in the others the order does not matter."""
+    config = config or TaskConfig(mode="paper_exact")
+    task = CDPRTask(robot, config, n=1, seed=0)
+    if hover_test:
+        run_hover_test(controller, task)
+    return {name: run_waypoints(controller, robot, points, config, task=task)
+            for name, points in trajectories.items()}
 
 
 def run_timed(

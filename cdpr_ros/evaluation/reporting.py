@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -12,19 +13,38 @@ from cdpr_ros.plotting import pyplot
 
 
 def write_table(path_stem: Path, table: dict[str, Any], columns: list[tuple[str, str]],
-                title: str, notes: list[str] | None = None) -> None:
-    """``<stem>.json`` holding ``table`` and ``<stem>.md`` with the rows as a Markdown table."""
+                title: str, notes: list[str] | None = None,
+                formats: Mapping[str, Callable[[Any], str]] | None = None) -> None:
+    """``<stem>.json`` holding ``table`` and ``<stem>.md`` with the rows as a Markdown table
+    (:func:`markdown_table`)."""
     path_stem.parent.mkdir(parents=True, exist_ok=True)
     path_stem.with_suffix(".json").write_text(json.dumps(table, indent=2, default=_jsonable)
                                               + "\n")
+    path_stem.with_suffix(".md").write_text(
+        markdown_table(table["rows"], columns, title, notes, formats))
+
+
+def markdown_table(rows: list[dict[str, Any]], columns: list[tuple[str, str]], title: str,
+                   notes: list[str] | None = None,
+                   formats: Mapping[str, Callable[[Any], str]] | None = None) -> str:
+    """``rows`` as a Markdown table of ``columns`` (key, header) under ``title``, then
+    ``notes``; ``formats`` (column key -> function) writes a column's cells its own way
+    (default: 4 decimals)."""
+    fmt = formats or {}
     lines = [f"# {title}", ""]
     lines.append("| " + " | ".join(label for _, label in columns) + " |")
     lines.append("|" + "---|" * len(columns))
-    for row in table["rows"]:
-        lines.append("| " + " | ".join(_fmt(row.get(key)) for key, _ in columns) + " |")
+    for row in rows:
+        lines.append("| " + " | ".join(fmt.get(key, _fmt)(row.get(key)) for key, _ in columns)
+                     + " |")
     if notes:
         lines += [""] + [f"- {n}" for n in notes]
-    path_stem.with_suffix(".md").write_text("\n".join(lines) + "\n")
+    return "\n".join(lines) + "\n"
+
+
+def millimetres(value: Any) -> str:
+    """A length in metres written in mm (4 decimals), for :func:`markdown_table`'s formats."""
+    return "–" if value is None else f"{value * 1000:.4f}"
 
 
 def _fmt(value: Any) -> str:

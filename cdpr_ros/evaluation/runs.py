@@ -3,11 +3,13 @@ protocol, and the per-protocol tables and plots that ``cdpr-eval table`` writes.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 from cdpr_ros.control.base import Controller
-from cdpr_ros.control.gains import load_gains
+from cdpr_ros.control.gains import load_gains, load_table
+from cdpr_ros.control.model_based import ModelBasedController, ModelBasedGains
 from cdpr_ros.control.pid import PIDController
 from cdpr_ros.evaluation.protocols import run_timed, run_waypoints
 from cdpr_ros.evaluation.reporting import plot_runs, write_table
@@ -21,20 +23,33 @@ from cdpr_ros.reference.trajectories import (
 from cdpr_ros.rl.task import TaskConfig
 
 PROTOCOLS = ("waypoint", "timed")
+GainsFiles = Path | Mapping[str, Path] | None
+"""Tuned tables: a path is the PID's (as before), a mapping names one per controller kind
+(``{"pid": ..., "model_based": ...}``); a kind not given reads its package table."""
+
+
+def gains_file(gains: GainsFiles, kind: str) -> Path | None:
+    if isinstance(gains, Mapping):
+        return gains.get(kind)
+    return gains if kind == "pid" else None
 
 
 def make_controller(name: str, robot: RobotDescription, dt: float,
-                    gains: Path | None = None) -> Controller:
-    """``pid`` (tuned gains for ``dt``) or a policy name / zip path from the manifest."""
+                    gains: GainsFiles = None) -> Controller:
+    """``pid`` or ``model_based`` (tuned gains for ``dt``), or a policy name / zip path from
+    the manifest."""
     if name == "pid":
-        return PIDController(robot, load_gains(gains, dt))
+        return PIDController(robot, load_gains(gains_file(gains, "pid"), dt))
+    if name == "model_based":
+        return ModelBasedController(
+            robot, load_table(ModelBasedGains, gains_file(gains, "model_based"), dt))
     from cdpr_ros.control.policy import PolicyController
 
     return PolicyController.from_name(robot, name)
 
 
 def evaluate(controllers: list[str], trajectories: list[str], protocol: str, dt: float,
-             mode: str, robot: RobotDescription, gains: Path | None = None,
+             mode: str, robot: RobotDescription, gains: GainsFiles = None,
              points: int | None = None, budget_s: float | None = None,
              periods: dict[str, float] | None = None,
              realism: Realism | None = None) -> tuple[dict, list[dict]]:
@@ -85,7 +100,7 @@ def table_columns(protocol: str) -> list[tuple[str, str]]:
 
 def write_protocol_table(out: Path, protocol: str, controllers: list[str],
                          trajectories: list[str], dt: float, mode: str,
-                         robot: RobotDescription, gains: Path | None = None,
+                         robot: RobotDescription, gains: GainsFiles = None,
                          points: int | None = None, plots: bool = True) -> Path:
     """Evaluate, write ``<out>/<protocol>_table.{md,json}`` (and one plot per trajectory,
     ``<out>/<protocol>_<trajectory>.png``); returns the Markdown table's path."""

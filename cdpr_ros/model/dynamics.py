@@ -1,6 +1,6 @@
 """Point-mass CDPR dynamics under zero-order-hold cable tensions, batched over robots.
 
-Two integration modes:
+Two integration modes for a running robot (:data:`INTEGRATION_MODES`, the simulator's):
 
 * ``paper``: the authors' env, step-exact: explicit Euler at the control period,
   ``a = -J^T t / m + g``, ``p' = p + dt v``, ``v' = clip(v + dt a, -v_max, v_max)``.
@@ -8,6 +8,16 @@ Two integration modes:
   The cable force depends on position only, so velocity Verlet is second order, symplectic
   and exact whenever the acceleration is constant (free fall, the constant-force case); the
   tests compare it with the analytic solutions and with a tight adaptive RK45 reference.
+
+and one more for offline evaluation (:data:`PLANT_MODES`):
+
+* ``paper_exact``: ``paper`` with the state handling of the authors' env, so that their
+  evaluation is reproduced to the last bit that matters. The Jacobian is evaluated at
+  :attr:`Plant.jacobian_position`, the position the last step computed (their ``cdpr.pos``),
+  which :meth:`Plant.reset` leaves where it was with ``keep_jacobian`` (their evaluation sets
+  the start state without it, so the first step of a trajectory uses the Jacobian of where
+  the run before ended); position and velocity are stored as float32 after every step (their
+  state vector is float32), while the Jacobian position keeps the float64 value.
 
 Every function takes arrays of shape (N, 3) (positions, velocities) and (N, n) (tensions);
 one robot is the N = 1 case.
@@ -23,12 +33,13 @@ from cdpr_ros.model.kinematics import cable_force, jacobian
 from cdpr_ros.model.robot import RobotDescription
 
 INTEGRATION_MODES: tuple[str, ...] = ("paper", "fine")
+PLANT_MODES: tuple[str, ...] = (*INTEGRATION_MODES, "paper_exact")
 
 
 def acceleration(
     robot: RobotDescription, position: np.ndarray, tensions: np.ndarray, mass: float | None = None
 ) -> np.ndarray:
-    """``-J^T t / m + g`` at ``position`` (N, 3) for ``tensions`` (N, n)."""
+    """``-J^T t / m + g`` with ``J`` at ``position`` (N, 3) for ``tensions`` (N, n)."""
     m = robot.mass if mass is None else mass
     return cable_force(jacobian(robot.anchors, position), tensions) / m + robot.gravity_vector
 
@@ -40,9 +51,11 @@ def step_paper(
     tensions: np.ndarray,
     dt: float,
     mass: float | None = None,
+    jacobian_at: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """One explicit-Euler step of the paper's env (velocity clipped per axis)."""
-    acc = acceleration(robot, position, tensions, mass)
+    """One explicit-Euler step of the paper's env (velocity clipped per axis), the Jacobian
+    at ``jacobian_at`` (default: ``position``)."""
+    acc = acceleration(robot, position if jacobian_at is None else jacobian_at, tensions, mass)
     new_position = position + dt * velocity
     new_velocity = np.clip(velocity + dt * acc, -robot.max_speed, robot.max_speed)
     return new_position, new_velocity
@@ -128,8 +141,8 @@ class Plant:
         realism: Realism | None = None,
         seed: int | None = None,
     ) -> None:
-        if mode not in INTEGRATION_MODES:
-            raise ValueError(f"integration mode must be one of {INTEGRATION_MODES}, got {mode!r}")
+        if mode not in PLANT_MODES:
+            raise ValueError(f"integration mode must be one of {PLANT_MODES}, got {mode!r}")
         if not 0 < physics_dt <= 0.1:
             raise ValueError(f"physics_dt must be in (0, 0.1] s, got {physics_dt}")
         if n < 1:
@@ -142,6 +155,8 @@ class Plant:
         self.rng = np.random.default_rng(seed)
         self.position = np.zeros((n, 3))
         self.velocity = np.zeros((n, 3))
+        # where the next step evaluates the Jacobian (paper_exact; NaN: nowhere yet)
+        self.jacobian_position = np.full((n, 3), np.nan)
         self.applied = np.zeros((n, robot.n_cables))
         self._queue: list[np.ndarray] = []
 
@@ -150,14 +165,20 @@ class Plant:
         return self.robot.mass * (1.0 + self.realism.mass_error)
 
     def reset(self, position: np.ndarray, velocity: np.ndarray | None = None,
-              mask: np.ndarray | None = None) -> None:
-        """Set the state of all robots, or of those where ``mask`` is true."""
+              mask: np.ndarray | None = None, keep_jacobian: bool = False) -> None:
+        """Set the state of all robots, or of those where ``mask`` is true. With
+        ``keep_jacobian`` the Jacobian position stays where the last step left it (paper_exact:
+        the first step then uses that Jacobian), except where no step has set it yet."""
         position = np.broadcast_to(np.asarray(position, dtype=np.float64), (self.n, 3))
         velocity = np.zeros((self.n, 3)) if velocity is None else np.broadcast_to(
             np.asarray(velocity, dtype=np.float64), (self.n, 3))
         idx = slice(None) if mask is None else mask
         self.position[idx] = position[idx]
         self.velocity[idx] = velocity[idx]
+        move = np.ones(self.n, dtype=bool) if mask is None else np.array(mask, dtype=bool)
+        if keep_jacobian:
+            move &= np.isnan(self.jacobian_position).any(axis=1)
+        self.jacobian_position[move] = position[move]
         self.applied[idx] = 0.0
         if mask is None:
             self._queue.clear()
@@ -188,12 +209,23 @@ class Plant:
             tensions = tensions + self.rng.normal(0.0, real.actuation_noise, tensions.shape)
         applied = self.clip(tensions)
         mass = self.true_mass
-        if self.mode == "paper":
-            self.position, self.velocity = step_paper(
-                self.robot, self.position, self.velocity, applied, dt, mass)
+        if self.mode == "paper_exact":
+            at = np.where(np.isnan(self.jacobian_position), self.position,
+                          self.jacobian_position)
+            position, velocity = step_paper(self.robot, self.position, self.velocity, applied,
+                                            dt, mass, jacobian_at=at)
+            self.jacobian_position = position
+            self.position = position.astype(np.float32).astype(np.float64)
+            self.velocity = velocity.astype(np.float32).astype(np.float64)
         else:
-            self.position, self.velocity = step_fine(
-                self.robot, self.position, self.velocity, applied, dt, self.physics_dt, mass)
+            if self.mode == "paper":
+                self.position, self.velocity = step_paper(
+                    self.robot, self.position, self.velocity, applied, dt, mass)
+            else:
+                self.position, self.velocity = step_fine(
+                    self.robot, self.position, self.velocity, applied, dt, self.physics_dt,
+                    mass)
+            self.jacobian_position = self.position.copy()
         self.applied = applied
 
     def observe(self) -> tuple[np.ndarray, np.ndarray]:

@@ -11,6 +11,7 @@ import numpy as np
 from scipy.optimize import linprog
 
 from cdpr_ros.model.robot import RobotDescription
+from cdpr_ros.model.tension_qp import distribute, feasible_interval, tension_line
 
 
 def cable_vectors(anchors: np.ndarray, position: np.ndarray) -> np.ndarray:
@@ -34,25 +35,6 @@ def cable_force(jac: np.ndarray, tensions: np.ndarray) -> np.ndarray:
     return -np.einsum("...ij,...i->...j", jac, tensions)
 
 
-def _tension_line(jac: np.ndarray, wrench: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """For one redundant cable (n = 4): every ``t`` with ``-J^T t = wrench`` is ``t_p + s k``.
-
-    Returns the least-norm ``t_p`` (..., 4) and the unit null vector ``k`` (..., 4) of ``J^T``.
-    """
-    jt = -np.swapaxes(jac, -1, -2)  # (..., 3, 4)
-    t_p = np.einsum("...ij,...j->...i", np.linalg.pinv(jt), wrench)
-    return t_p, np.linalg.svd(jt)[2][..., -1, :]
-
-
-def _feasible_interval(t_p: np.ndarray, k: np.ndarray, lo: float,
-                       hi: float) -> tuple[np.ndarray, np.ndarray]:
-    """The interval of ``s`` keeping ``t_p + s k`` within [lo, hi] (empty when s_lo > s_hi)."""
-    safe = np.where(np.abs(k) < 1e-12, 1e-12, k)
-    a = (lo - t_p) / safe
-    b = (hi - t_p) / safe
-    return np.max(np.minimum(a, b), axis=-1), np.min(np.maximum(a, b), axis=-1)
-
-
 def distribute_tensions(
     robot: RobotDescription, position: np.ndarray, force: np.ndarray, clip: bool = True
 ) -> np.ndarray:
@@ -60,8 +42,10 @@ def distribute_tensions(
 
     Minimises ``|t - t_mid|`` subject to ``-J^T t = force`` and the tension limits. For four
     cables this is closed form and vectorized (a line of solutions, clipped to its feasible
-    interval); for other counts a bounded least-squares per position. Where ``force`` is not
-    feasible the nearest-mid solution is returned clipped to the limits (``clip``) or raw.
+    interval); for other counts the QP of :func:`~cdpr_ros.model.tension_qp.distribute` per
+    position (equality exact). Where ``force`` is not feasible: with ``clip``, for four cables
+    the nearest-mid solution clipped to the limits, for other counts the tensions of the
+    nearest feasible force; without ``clip``, the nearest-mid solution ignoring the limits.
     Batched over leading axes of ``position`` and ``force``.
     """
     position = np.asarray(position, dtype=np.float64)
@@ -70,24 +54,23 @@ def distribute_tensions(
     mid = 0.5 * (lo + hi)
     jac = jacobian(robot.anchors, position)
     if robot.n_cables == 4:
-        t_p, k = _tension_line(jac, force)
+        t_p, k = tension_line(jac, force)
         s_mid = np.einsum("...i,...i->...", mid - t_p, k)
-        s_lo, s_hi = _feasible_interval(t_p, k, lo, hi)
+        s_lo, s_hi = feasible_interval(t_p, k, lo, hi)
         s = np.where(s_lo <= s_hi, np.clip(s_mid, s_lo, np.maximum(s_lo, s_hi)), s_mid)
         t = t_p + s[..., None] * k
     else:
-        from scipy.optimize import lsq_linear
-
         n = robot.n_cables
-        weight = 1e4
         flat_j = jac.reshape(-1, n, 3)
         flat_f = force.reshape(-1, 3)
         out = np.empty((len(flat_j), n))
         for i, (j, f) in enumerate(zip(flat_j, flat_f, strict=True)):
-            a = np.vstack([-weight * j.T, np.eye(n)])
-            b = np.concatenate([weight * f, np.full(n, mid)])
-            out[i] = lsq_linear(a, b, bounds=(lo, hi)).x if clip else np.linalg.lstsq(
-                a, b, rcond=None)[0]
+            result = distribute(j, f, lo, hi, mid)
+            if result.feasible or clip:
+                out[i] = result.tensions
+            else:  # nearest mid on the plane of solutions: mid + pinv(A) (f - A mid)
+                a = -j.T
+                out[i] = mid + np.linalg.lstsq(a, f - a @ np.full(n, mid), rcond=None)[0]
         t = out.reshape(jac.shape[:-1])
     return np.clip(t, lo, hi) if clip else t
 
@@ -129,9 +112,9 @@ def statically_feasible(robot: RobotDescription, position: np.ndarray) -> np.nda
         flat = position.reshape(-1, 3)
         out = np.array([wrench_feasible(robot, q, weight) for q in flat], dtype=bool)
         return out.reshape(position.shape[:-1])
-    t_p, k = _tension_line(jacobian(robot.anchors, position),
-                           np.broadcast_to(weight, position.shape))
-    s_lo, s_hi = _feasible_interval(t_p, k, robot.tension_min, robot.tension_max)
+    t_p, k = tension_line(jacobian(robot.anchors, position),
+                          np.broadcast_to(weight, position.shape))
+    s_lo, s_hi = feasible_interval(t_p, k, robot.tension_min, robot.tension_max)
     return s_lo <= s_hi + 1e-12
 
 

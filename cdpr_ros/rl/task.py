@@ -6,6 +6,15 @@ is within ``tolerance`` of the target on every axis; termination without updatin
 (and without the ``-5``) when a step would leave the bounds; truncation is checked before the
 step counter increments, so an episode lasts at most ``max_steps + 1`` steps, as in the
 authors' code.
+
+With ``mode="paper_exact"`` (:mod:`cdpr_ros.model.dynamics`) the task also does what the
+authors' env does with its float32 state vector: the target is stored as float32 once a step
+has updated the state, and the position bounds are compared as float32; a step that both
+reaches the target and leaves the bounds counts as reached and updates the state (their env
+checks the target first). :meth:`CDPRTask.set_state` keeps the Jacobian of where the last
+step ended, as their evaluation does when it sets a start state; :meth:`CDPRTask.reset` moves
+it, as their ``reset`` does. (Their env also maps actions to tensions in float32; that moves
+their models' RMS by < 1e-7 m and is not modelled: the mapping is the controller's.)
 """
 
 from __future__ import annotations
@@ -15,7 +24,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from cdpr_ros.model.dynamics import INTEGRATION_MODES, Plant, Realism
+from cdpr_ros.model.dynamics import PLANT_MODES, Plant, Realism
 from cdpr_ros.model.kinematics import sample_feasible
 from cdpr_ros.model.robot import RobotDescription
 from cdpr_ros.reference.waypoints import within_tolerance
@@ -84,8 +93,8 @@ class TaskConfig:
             raise ValueError("max_latency must be in [0, dt)")
         if not 0 < self.dt <= 2.0:
             raise ValueError(f"dt must be in (0, 2] s, got {self.dt}")
-        if self.mode not in INTEGRATION_MODES:
-            raise ValueError(f"mode must be one of {INTEGRATION_MODES}, got {self.mode!r}")
+        if self.mode not in PLANT_MODES:
+            raise ValueError(f"mode must be one of {PLANT_MODES}, got {self.mode!r}")
         if self.action_type not in ("continuous", "discrete"):
             raise ValueError(f"action_type must be 'continuous' or 'discrete', got "
                              f"{self.action_type!r}")
@@ -165,6 +174,15 @@ class CDPRTask:
         self.steps = np.zeros(n, dtype=np.int64)
         self.diagonal = robot.workspace.diagonal
         self.obs_low, self.obs_high = self._obs_bounds()
+        self.exact = self.config.mode == "paper_exact"
+        ws = robot.workspace
+        # the bounds a step is checked against (paper_exact: float32, as the authors' are)
+        self.bounds = ((ws.low.astype(np.float32).astype(np.float64),
+                        ws.high.astype(np.float32).astype(np.float64)) if self.exact
+                       else (ws.low, ws.high))
+        # paper_exact: whether the state is stored as float32 (a step has updated it since
+        # set_state); a target set then is stored as float32 too
+        self.stored32 = np.zeros(n, dtype=bool)
 
     # ----------------------------------------------------------------- spaces
     def _obs_bounds(self) -> tuple[np.ndarray, np.ndarray]:
@@ -205,6 +223,9 @@ class CDPRTask:
         pos = np.zeros((self.n, 3))
         vel = np.zeros((self.n, 3))
         pos[idx], vel[idx] = start, velocity
+        if self.exact:  # the authors' reset builds a float32 state (their J at its position)
+            pos, vel, target = (_float32(pos), _float32(vel), _float32(target))
+            self.stored32[idx] = True
         self.plant.reset(pos, vel, full_mask)
         self.target[idx] = target
         self.target_velocity[idx] = target_velocity
@@ -228,18 +249,26 @@ class CDPRTask:
         return start, velocity, target, np.zeros((k, 3))
 
     def set_state(self, position: np.ndarray, velocity: np.ndarray | None = None,
-                  target: np.ndarray | None = None, mask: np.ndarray | None = None) -> None:
-        """Place robots and targets explicitly (evaluation)."""
-        self.plant.reset(position, velocity, mask)
+                  target: np.ndarray | None = None, mask: np.ndarray | None = None,
+                  keep_jacobian: bool | None = None) -> None:
+        """Place robots and targets explicitly (evaluation). ``keep_jacobian`` (default: in
+        paper_exact mode) leaves the Jacobian where the last step ended, as the authors'
+        evaluation does; the state is taken as given (float64) until a step stores it."""
+        keep = self.exact if keep_jacobian is None else keep_jacobian
+        self.plant.reset(position, velocity, mask, keep_jacobian=keep)
+        idx = slice(None) if mask is None else mask
+        self.stored32[idx] = False
         if target is not None:
             self.set_target(target, mask=mask)
-        idx = slice(None) if mask is None else mask
         self.steps[idx] = 0
 
     def set_target(self, target: np.ndarray, target_velocity: np.ndarray | None = None,
                    mask: np.ndarray | None = None) -> None:
         idx = slice(None) if mask is None else mask
-        self.target[idx] = np.broadcast_to(np.asarray(target, dtype=np.float64), (self.n, 3))[idx]
+        target = np.broadcast_to(np.asarray(target, dtype=np.float64), (self.n, 3))
+        if self.exact:  # written into the authors' state vector: float32 once it is one
+            target = np.where(self.stored32[:, None], _float32(target), target)
+        self.target[idx] = target[idx]
         tv = np.zeros(3) if target_velocity is None else target_velocity
         self.target_velocity[idx] = np.broadcast_to(
             np.asarray(tv, dtype=np.float64), (self.n, 3))[idx]
@@ -248,24 +277,33 @@ class CDPRTask:
     def _advance(self, tensions: np.ndarray,
                  latency: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """One control period of the plant: the tensions it held before for ``latency`` s,
-        then ``tensions``. Returns the positions reached (N, 3) and where they are out of the
-        bounds. There the step is undone, as in the paper's env: position, velocity and the
-        applied tensions are put back as they were, so that ``plant.applied`` stays the
-        tensions that brought the robot where it is (what the waypoint protocol counts as
-        saturated, what the env reports in ``info["tensions"]``, what latency holds first)."""
+        then ``tensions``. Returns the positions reached (N, 3; paper_exact: before float32
+        storage) and where they are out of the bounds. There the step is undone, as in the
+        paper's env: position, velocity, Jacobian position and the applied tensions are put
+        back as they were, so that ``plant.applied`` stays the tensions that brought the robot
+        where it is (what the waypoint protocol counts as saturated, what the env reports in
+        ``info["tensions"]``, what latency holds first). In paper_exact mode a step that
+        reaches the target is not out of bounds (the authors' env checks the target first)."""
         plant = self.plant
-        old_p, old_v, old_applied = (plant.position.copy(), plant.velocity.copy(),
-                                     plant.applied.copy())
+        old_p, old_v, old_j, old_applied = (plant.position.copy(), plant.velocity.copy(),
+                                            plant.jacobian_position.copy(),
+                                            plant.applied.copy())
         if latency > 0.0:
             plant.step(plant.applied.copy(), latency)
         plant.step(tensions, self.config.dt - latency)
-        position = plant.position
-        out = ~self.robot.workspace.contains(position)
+        position = plant.jacobian_position.copy() if self.exact else plant.position.copy()
+        low, high = self.bounds
+        out = ~np.all((position >= low) & (position <= high), axis=-1)
+        if self.exact:
+            out &= ~within_tolerance(position, self.target, self.config.tolerance)
         if np.any(out):
             undo = out[:, None]
-            plant.position = np.where(undo, old_p, position)
+            plant.position = np.where(undo, old_p, plant.position)
             plant.velocity = np.where(undo, old_v, plant.velocity)
+            plant.jacobian_position = np.where(undo, old_j, plant.jacobian_position)
             plant.applied = np.where(undo, old_applied, plant.applied)
+        if self.exact:  # the authors' env rebuilds its float32 state on every kept step
+            self.stored32 |= ~out
         return position, out
 
     def observation(self) -> np.ndarray:
@@ -284,9 +322,16 @@ class CDPRTask:
         d_after = np.linalg.norm(new_p - self.target, axis=1)
         reward = 50.0 * (d_before - d_after) / self.diagonal + 5.0 * (1.0 - d_after / self.diagonal)
         reward = np.where(out, reward - cfg.out_of_bounds_penalty, reward - 5.0)
-        reached = ~out & within_tolerance(self.plant.position, self.target, cfg.tolerance)
+        reached = ~out & within_tolerance(new_p, self.target, cfg.tolerance)
         bonus = cfg.success_reward * (
             1.0 - cfg.precision_bonus * d_after / (np.sqrt(3.0) * cfg.tolerance))
         reward = reward + np.where(reached, bonus, 0.0)
         terminated = reached | out
+        if self.exact:  # the target is part of the float32 state from now on
+            self.target = np.where(self.stored32[:, None], _float32(self.target), self.target)
         return self.observation(), reward, terminated, truncated & ~terminated, reached, out
+
+
+def _float32(values: np.ndarray) -> np.ndarray:
+    """``values`` rounded to float32, as float64."""
+    return np.asarray(values).astype(np.float32).astype(np.float64)

@@ -1,0 +1,131 @@
+"""The README's result tables say what the results files say: every number in them is the
+file's value, rounded as printed, for that controller and trajectory (so prose tables cannot
+drift from the files that `cdpr-eval` regenerates)."""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+README = (REPO / "README.md").read_text()
+
+
+def table_after(marker: str) -> list[list[str]]:
+    """The cells of the first Markdown table after ``marker`` (header and rule left out)."""
+    start = README.index(marker)
+    lines = README[start:].splitlines()
+    first = next(i for i, line in enumerate(lines) if line.startswith("|"))
+    rows = []
+    for line in lines[first + 2:]:
+        if not line.startswith("|"):
+            break
+        rows.append([c.strip() for c in line.strip("|").split("|")])
+    return rows
+
+
+def controller_names(cell: str) -> list[str]:
+    """``\\`trpo\\`, \\`ppo\\``` -> [trpo, ppo]; the authors' rows by their results name."""
+    if cell.startswith("authors' TRPO"):
+        return ["authors_trpo"]
+    if cell.startswith("authors' PPO"):
+        return ["authors_ppo"]
+    return re.findall(r"`([a-z_0-9]+)`", cell)
+
+
+def mm(cell: str) -> tuple[float, float] | None:
+    """A printed value (or range) in mm as (low, high), None for '–' or words."""
+    cell = cell.strip("*")
+    numbers = re.findall(r"\d+(?:\.\d+)?", cell)
+    if not numbers or not re.fullmatch(r"[\d.]+(?:–[\d.]+)?", cell):
+        return None
+    return float(numbers[0]), float(numbers[-1])
+
+
+def printed(value_m: float, text: str) -> str:
+    decimals = len(text.split(".")[1]) if "." in text else 0
+    return f"{value_m * 1000:.{decimals}f}"
+
+
+def check(rows: list[list[str]], values: dict[tuple[str, str], float],
+          columns: list[str]) -> int:
+    """Every numeric cell equals the file's values (a range: their min and max); returns the
+    number of cells checked."""
+    checked = 0
+    for row in rows:
+        names = controller_names(row[0])
+        assert names, f"README row without a controller name: {row}"
+        for cell, column in zip(row[1:], columns, strict=True):
+            shown = mm(cell)
+            if shown is None:
+                continue
+            found = [values[(n, column)] for n in names if (n, column) in values]
+            assert len(found) == len(names), f"{names} {column}: not in the results file"
+            text = cell.strip("*")
+            low, high = (text.split("–") + [text])[:2] if "–" in text else (text, text)
+            assert printed(min(found), low) == low, (names, column, min(found), cell)
+            assert printed(max(found), high) == high, (names, column, max(found), cell)
+            checked += 1
+    return checked
+
+
+def rows_of(name: str) -> list[dict]:
+    return json.loads((REPO / "results" / name).read_text())["rows"]
+
+
+def test_table_1_in_the_fine_plant():
+    values = {(r["controller"], r["trajectory"]): r["rms_m"] for r in rows_of("paper_table.json")}
+    rows = table_after("**Table 1 in the fine plant**")
+    assert check(rows, values, ["circle", "spiral1", "spiral2"]) == 27
+
+
+def test_table_1_in_the_paper_plant():
+    values = {}
+    for r in rows_of("paper_exact_table.json"):
+        column = r["trajectory"] if r["spiral_points"] is None else (
+            f"{r['trajectory']}/{r['spiral_points']}")
+        values[(r["controller"], column)] = r["rms_m"]
+    rows = table_after("**Table 1 in the paper's plant**")
+    columns = ["circle", "spiral1/60", "spiral2/60", "spiral1/120", "spiral2/120"]
+    assert check(rows, values, columns) >= 45
+
+
+def test_timed_tracking_table():
+    values = {(r["controller"], r["trajectory"]): r["rms_m"]
+              for r in rows_of("tracking_table.json")}
+    rows = table_after("**Timed tracking**")
+    assert check(rows, values, ["circle", "spiral1", "spiral2"]) >= 15
+
+
+@pytest.mark.parametrize("marker", ["**Table 1 in the fine plant**",
+                                    "**Table 1 in the paper's plant**", "**Timed tracking**"])
+def test_each_result_table_names_its_plant(marker):
+    heading = README[README.index(marker):].split("\n\n", 1)[0]
+    assert "plant" in heading, heading
+
+
+def test_physical_limit_table():
+    """Cells ``circle / spiral 1 / spiral 2`` per controller, one row per plant and condition."""
+    values = {(r["plant"], r["condition"], r["controller"], r["trajectory"]): r["rms_m"]
+              for r in rows_of("physical_limit.json")}
+    marker = "**The physical-limit row**"
+    start = README.index(marker)
+    lines = README[start:].splitlines()
+    first = next(i for i, line in enumerate(lines) if line.startswith("|"))
+    header = [c.strip().strip("`") for c in lines[first].strip("|").split("|")]
+    checked = 0
+    for line in lines[first + 2:]:
+        if not line.startswith("|"):
+            break
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        plant, condition = (x.strip() for x in cells[0].split(",", 1))
+        for controller, cell in zip(header[1:], cells[1:], strict=True):
+            for trajectory, text in zip(("circle", "spiral1", "spiral2"), cell.split(" / "),
+                                        strict=True):
+                value = values[(plant, condition, controller, trajectory)]
+                assert printed(value, text) == text, (plant, condition, controller, trajectory)
+                checked += 1
+    assert checked == 72
