@@ -12,19 +12,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from cdpr_ros.evaluation.experiments import CONDITIONS
 from cdpr_ros.evaluation.reporting import write_table
 from cdpr_ros.evaluation.runs import GainsFiles, evaluate
 from cdpr_ros.model.dynamics import Realism
 from cdpr_ros.model.robot import load_robot
 from cdpr_ros.reference.trajectories import PAPER_TRAJECTORIES
 
-CONDITIONS = {
-    "nominal": Realism(),
-    "mass +20 %": Realism(mass_error=0.2),
-    "mass -20 %": Realism(mass_error=-0.2),
-    "sensor noise 1 mm": Realism(sensor_noise=0.001),
-    "one-period delay": Realism(delay_steps=1),
-}
 OTHER_PLANT = {"fine": "paper", "paper": "fine"}
 
 
