@@ -15,8 +15,11 @@ How each figure is counted:
   nothing for 2 s; the sim's watchdog holds) and the sim's cumulative counters
   (``commands``: accepted by its checks, ``rejected_<reason>``) are taken from its first report
   0.3 s later, so nothing is in flight; then the rate goes back to 500 Hz. *Applied* and
-  *rejected* are the counters' differences; *sent* is what the recorder received between the
-  two quiet moments. The recorder is made to subscribe before the controller and the sim
+  *rejected* are the counters' differences; *sent* is the difference of the controller's own
+  cumulative ``cycles`` (its diagnostics, taken in the same quiet moments: a command is
+  published every cycle). (Counting what the recorder received between the quiet moments
+  instead undercounted by a third once, under CI load: the recorder's receive times lag.) The
+  recorder is made to subscribe before the controller and the sim
   start (placeholder publishers), and it is checked to be complete: at the end the sim is
   stopped, the controller goes idle, and its own cumulative ``cycles`` (its diagnostics) must
   equal the commands in the bag.
@@ -192,18 +195,23 @@ def quiet_count(client: Any, diags: list[tuple[float, Any]]
 
     set_rate(QUIET_RATE_HZ)
     quiet, quiet_ns = time.monotonic(), time.time_ns()
+
+    def reported(name: str) -> bool:
+        status = latest_status(diags, name)
+        return status is not None and status[0] > quiet + QUIET_AFTER_S
+
     try:
-        wait_until(lambda: (s := latest_status(diags, SIM)) is not None
-                   and s[0] > quiet + QUIET_AFTER_S, 0.8 / QUIET_RATE_HZ,
-                   "the sim's report while the controller is quiet", poll=0.02)
-        status = latest_status(diags, SIM)
-        assert status is not None
+        wait_until(lambda: reported(SIM) and reported(PID), 0.8 / QUIET_RATE_HZ,
+                   "the sim's and the controller's reports while it is quiet", poll=0.02)
+        status, controller = latest_status(diags, SIM), latest_status(diags, PID)
+        assert status is not None and controller is not None
         read_ns = time.time_ns()
     finally:
         set_rate(RATE_HZ)
     if read_ns - quiet_ns > 0.9e9 / QUIET_RATE_HZ:
         raise RuntimeError("the quiet moment outlasted the controller's quiet period")
-    return status[1], (quiet_ns, read_ns)
+    return dict(status[1], controller_cycles=controller[1].get("cycles", "0")), (quiet_ns,
+                                                                                 read_ns)
 
 
 def controller_total(graph: Any, nodes: dict[str, Any], diags: list[tuple[float, Any]]
@@ -342,7 +350,8 @@ def run_soak(duration: float, *, env: dict[str, str] | None = None,
     cmd_received = received["/cdpr/cable_forces"]
     recorded = len(cmd_received)
     split1, split2 = sum(quiet1) // 2, sum(quiet2) // 2
-    sent = int(np.sum((cmd_received >= split1) & (cmd_received < split2)))
+    sent = counter(quiet_after, "controller_cycles") - counter(quiet_before, "controller_cycles")
+    recorded_in_window = int(np.sum((cmd_received >= split1) & (cmd_received < split2)))
     not_quiet = int(sum(np.sum((cmd_received > q0 + QUIET_GRACE_S * 1e9) & (cmd_received < q1))
                         for q0, q1 in (quiet1, quiet2)))
     applied = counter(quiet_after, "commands") - counter(quiet_before, "commands")
@@ -369,13 +378,14 @@ def run_soak(duration: float, *, env: dict[str, str] | None = None,
                   "bag_recorder": {"topics": TOPICS}},
         "commands": {
             "sent": sent, "applied": applied, "lost": lost,
+            "recorded_between_quiet_moments": recorded_in_window,
             "sent_while_quiet": not_quiet,
             "recorded_whole_run": recorded, "sent_whole_run_by_controller": sent_by_controller,
             "rejected": sum(rejected.values()), "rejected_by_reason": rejected,
             "how": "between two quiet moments (the controller's control_rate at 0.5 Hz "
                    "for a second, the sim's counters taken once nothing was in flight), just "
-                   "before and just after the window: sent = the commands the recorder "
-                   "received between them; applied and rejected = the differences of "
+                   "before and just after the window: sent = the difference of the "
+                   "controller's own cycles counts then; applied and rejected = the differences of "
                    "sim_node's counters; lost = sent - applied - rejected (a rejected one "
                    "arrived). "
                    "The recorder is complete if it recorded all the controller's own "

@@ -58,7 +58,10 @@ def serve(client: GraphClient) -> None:
         try:
             if request["op"] not in OPS:
                 raise ValueError(f"unknown op {request['op']!r}; expected one of {OPS}")
-            reply["result"] = getattr(client, request["op"])(**request["args"])
+            args = dict(request["args"])
+            if "service_timeout" in args:  # the GraphClient call's own wait for the service
+                args["timeout"] = args.pop("service_timeout")
+            reply["result"] = getattr(client, request["op"])(**args)
         except Exception as exc:  # the test sees the reason
             reply["error"] = f"{type(exc).__name__}: {exc}"
         emit(reply)

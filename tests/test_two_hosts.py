@@ -112,14 +112,17 @@ def test_robot_and_controller_on_two_hosts(hosts, ros_env, tmp_path):
             until(lambda: len(obs.events["cmd"]) > 10, 60, "the PID driving the sim")
 
             # (a) the circle, tracked over the link
-            assert obs.request("set_parameters", node="trajectory_publisher",
-                               values={"running": True}) == [[True, ""]]
+            # the service across the link: discovery of a service's two endpoints over unicast
+            # peers took > 10 s once in a full CI run (the topics were long matched)
+            assert obs.request("set_parameters", timeout=60.0, node="trajectory_publisher",
+                               values={"running": True}, service_timeout=45.0) == [[True, ""]]
             until(lambda: obs.events["sp"], 10, "setpoints")
             # all four processes talk DDS now: where are their sockets?
             check_sockets(robot, ctl, {robot.ns: {sim.proc.pid, obs.proc.pid},
                                        ctl.ns: {pid.proc.pid, traj.proc.pid}})
             t0 = obs.events["sp"][0]["s"]
-            until(lambda: obs.events["state"][-1]["s"] > t0 + WINDOW * 1e9, 20,
+            states = obs.events["state"]  # empty until the observer's reader has matched
+            until(lambda: bool(states) and states[-1]["s"] > t0 + WINDOW * 1e9, 20,
                   f"{WINDOW} s of the circle")
             live = rms_at_commands(obs, t0, WINDOW)
             print(f"tracking RMS over {WINDOW} s: {live * 1e3:.2f} mm over the link, "
