@@ -189,7 +189,8 @@ def quiet_count(client: Any, diags: list[tuple[float, Any]]
     from cdpr_ros.orchestration.graph import wait_until
 
     def set_rate(rate: float) -> None:
-        result = client.set_parameters("pid_controller", {"control_rate": rate})
+        # its parameter service waits behind a 500 Hz loop on 2 cores: 10 s was once too few
+        result = client.set_parameters("pid_controller", {"control_rate": rate}, timeout=30.0)
         if result != [(True, "")]:
             raise RuntimeError(f"pid_controller refused control_rate {rate}: {result}")
 

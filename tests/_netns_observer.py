@@ -25,7 +25,7 @@ from cdpr_ros.ros.contract import COMMAND_TOPIC, SETPOINT_TOPIC, STATE_TOPIC
 from cdpr_ros.ros.conversions import stamp_to_ns
 
 DEEP = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE)
-OPS = ("set_parameters", "get_parameters", "trigger")
+OPS = ("set_parameters", "get_parameters", "trigger", "count_publishers")
 out_lock = threading.Lock()
 
 
@@ -61,7 +61,10 @@ def serve(client: GraphClient) -> None:
             args = dict(request["args"])
             if "service_timeout" in args:  # the GraphClient call's own wait for the service
                 args["timeout"] = args.pop("service_timeout")
-            reply["result"] = getattr(client, request["op"])(**args)
+            if request["op"] == "count_publishers":  # the observer's own view of a topic
+                reply["result"] = client.node.count_publishers(args["topic"])
+            else:
+                reply["result"] = getattr(client, request["op"])(**args)
         except Exception as exc:  # the test sees the reason
             reply["error"] = f"{type(exc).__name__}: {exc}"
         emit(reply)
@@ -75,7 +78,8 @@ def main() -> int:
              lambda t, m: {"k": "cmd", "t": t, "s": stamp_to_ns(m.header.stamp)}),
             (client.collect(TrajectorySetpoint, SETPOINT_TOPIC, DEEP),
              lambda t, m: {"k": "sp", "t": t, "s": stamp_to_ns(m.header.stamp),
-                           "p": [m.position.x, m.position.y, m.position.z]}),
+                           "p": [m.position.x, m.position.y, m.position.z],
+                           "trajectory": m.trajectory, "index": m.index}),
             (client.collect(DiagnosticArray, "/diagnostics", DEEP), diag),
         ]
         server = threading.Thread(target=serve, args=(client,), daemon=True)

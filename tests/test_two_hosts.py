@@ -112,15 +112,28 @@ def test_robot_and_controller_on_two_hosts(hosts, ros_env, tmp_path):
             until(lambda: len(obs.events["cmd"]) > 10, 60, "the PID driving the sim")
 
             # (a) the circle, tracked over the link
+            # the observer must hear the circle from its first setpoint (latched, depth 1: a
+            # reader matched late gets a later one only, and the reference's phase is lost)
+            until(lambda: obs.request("count_publishers", topic="/cdpr/setpoint") > 0, 30,
+                  "the observer to discover the trajectory publisher")
+            time.sleep(0.5)  # discovered, then matched
             # the service across the link: discovery of a service's two endpoints over unicast
             # peers took > 10 s once in a full CI run (the topics were long matched)
             assert obs.request("set_parameters", timeout=60.0, node="trajectory_publisher",
                                values={"running": True}, service_timeout=45.0) == [[True, ""]]
-            until(lambda: obs.events["sp"], 10, "setpoints")
+
+            def circle_start() -> dict | None:
+                """The circle's first setpoint (not a latched one from before it started)."""
+                return next((sp for sp in list(obs.events["sp"])
+                             if sp["trajectory"] == "circle" and sp["index"] == 0), None)
+
+            until(circle_start, 10, "the circle's first setpoint")
             # all four processes talk DDS now: where are their sockets?
             check_sockets(robot, ctl, {robot.ns: {sim.proc.pid, obs.proc.pid},
                                        ctl.ns: {pid.proc.pid, traj.proc.pid}})
-            t0 = obs.events["sp"][0]["s"]
+            start = circle_start()
+            assert start is not None
+            t0 = start["s"]
             states = obs.events["state"]  # empty until the observer's reader has matched
             until(lambda: bool(states) and states[-1]["s"] > t0 + WINDOW * 1e9, 20,
                   f"{WINDOW} s of the circle")
