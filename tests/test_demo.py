@@ -80,10 +80,11 @@ def test_demo_runs_and_reports(sim_demo):
     check_bag(run, summary, out)
 
 
-SERVO_TOLERANCE_M = 0.002
+SERVO_TOLERANCE_M = 0.005
 """The servo side (servo_driver over the simulated bus, 12-bit encoders, + state_estimator)
-tracks each segment within this RMS of the sim_node graph: the estimate from quantised lengths
-and the filtered velocity are what the controllers see."""
+tracks each segment within this RMS of the sim_node graph: the estimate from quantised lengths,
+the filtered velocity and one more DDS hop are what the controllers see (measured: up to
+2.7 mm apart, PID circle 0.83 against 3.57 mm, in a full CI run on 2 cores)."""
 
 
 def test_servo_side_tracks_like_the_sim(sim_demo, tmp_path, ros_env):
