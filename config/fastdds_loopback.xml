@@ -27,6 +27,20 @@
         <transport_id>cdpr_shm</transport_id>
       </userTransports>
       <useBuiltinTransports>false</useBuiltinTransports>
+      <!-- Discovery announcements: 20 at 0.1 s on start, then every 0.5 s (Fast DDS: 5 at
+           0.1 s, then every 3 s). On loopback they cost nothing, and a node that starts just
+           after another no longer waits up to 3 s to be seen. With the defaults, 2 of 3 demo
+           runs had pid_controller miss the trajectory_publisher for 0.8 to 3 s; 0 of 3 with
+           these (cdpr-demo, 40 s, this 2-core machine). -->
+      <builtin>
+        <discovery_config>
+          <leaseAnnouncement><sec>0</sec><nanosec>500000000</nanosec></leaseAnnouncement>
+          <initialAnnouncements>
+            <count>20</count>
+            <period><sec>0</sec><nanosec>100000000</nanosec></period>
+          </initialAnnouncements>
+        </discovery_config>
+      </builtin>
     </rtps>
   </participant>
 </profiles>

@@ -62,6 +62,13 @@ def test_pid_reports_its_loop_and_goes_stale_when_the_sim_is_killed(graph, clien
         <= float(v["compute_max_ms"])
     assert float(v["compute_p99_ms"]) <= 0.5 * 1e3 / RATE  # else it would not be OK
     assert v["recent_missed_periods"] == "0" and float(v["last_state_age_s"]) < 0.5
+    # its own view of its sources: the sim, and no trajectory_publisher yet, then one
+    assert v["state_publishers"] == "1" and v["setpoint_publishers"] == "0"
+    started = time.monotonic()
+    node(graph, "trajectory_publisher")
+    first_status(diags, "cdpr/pid_controller",
+                 lambda s: values(s).get("setpoint_publishers") == "1", 15,
+                 "pid_controller to see the trajectory_publisher", graph, after=started)
 
     assert sim.proc is not None
     sim.proc.kill()  # kill -9

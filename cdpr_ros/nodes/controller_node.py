@@ -109,14 +109,15 @@ class ControllerNode(Node):
         self.pairing = StampPairing()
         self.armed = False
         self.pub = self.create_publisher(CableForces, self.values["output_topic"], COMMAND_QOS)
-        self.create_subscription(EndEffectorState, STATE_TOPIC, self._on_state, STATE_QOS)
+        self.state_sub = self.create_subscription(EndEffectorState, STATE_TOPIC, self._on_state,
+                                                  STATE_QOS)
         setpoint_qos = SETPOINT_QOS
         if self.lockstep:  # a burst of setpoints ahead of the sim: none dropped
             setpoint_qos = QoSProfile(depth=PAIRING_CAPACITY, history=SETPOINT_QOS.history,
                                       reliability=SETPOINT_QOS.reliability,
                                       durability=SETPOINT_QOS.durability)
-        self.create_subscription(TrajectorySetpoint, SETPOINT_TOPIC, self._on_setpoint,
-                                 setpoint_qos)
+        self.setpoint_sub = self.create_subscription(TrajectorySetpoint, SETPOINT_TOPIC,
+                                                     self._on_setpoint, setpoint_qos)
         self.timer: Timer | None = None
         self.loop = LoopStats(self.dt, DIAGNOSTICS_WINDOW, count_missed=not self.lockstep)
         self._state_at: float | None = None  # monotonic s of the last state
@@ -253,6 +254,10 @@ class ControllerNode(Node):
             "trigger": self.values["trigger"],
             "controller_name": self.controller_name,
             "last_state_age_s": state_age,
+            # this node's own view of the graph: 0 means it has not discovered a source yet
+            # (it then holds where the robot was), whatever other nodes already see
+            "state_publishers": self.count_publishers(self.state_sub.topic_name),
+            "setpoint_publishers": self.count_publishers(self.setpoint_sub.topic_name),
             **self.diagnostic_values(),
         }
         status = DiagnosticStatus(level=bytes([int(level)]), name=f"cdpr/{self.get_name()}",

@@ -123,6 +123,40 @@ def fresh_bag_path(out: Path) -> Path:
     return bag
 
 
+def latest_values(diagnostics: list[tuple[float, Any]], name: str) -> dict[str, str] | None:
+    """The key/values of the newest ``/diagnostics`` status called ``name``, or None."""
+    for _, msg in reversed(diagnostics):
+        for status in msg.status:
+            if status.name == name:
+                return {kv.key: kv.value for kv in status.values}
+    return None
+
+
+def recorder_topics(client: Any, topics: list[str], node: str = "bag_recorder") -> set[str]:
+    """Which of ``topics`` the recorder node has subscribed to (as this client sees it)."""
+    return {t for t in topics
+            if any(info.node_name == node
+                   for info in client.node.get_subscriptions_info_by_topic(t))}
+
+
+def unready(diagnostics: list[tuple[float, Any]], controllers: list[str], recording: set[str],
+            recorded: list[str]) -> list[str]:
+    """What keeps the graph from starting a segment, one line each (empty: ready): a controller
+    that has not reported, or whose own view lacks a state or setpoint publisher, and any of
+    ``recorded`` the recorder has not subscribed to yet."""
+    missing = []
+    for node in controllers:
+        values = latest_values(diagnostics, f"cdpr/{node}")
+        if values is None:
+            missing.append(f"{node}: no diagnostics yet")
+            continue
+        for key in ("state_publishers", "setpoint_publishers"):
+            if int(values.get(key, "0")) < 1:
+                missing.append(f"{node}: {key} {values.get(key, 'not reported')}")
+    missing += [f"bag_recorder: not subscribed to {t}" for t in recorded if t not in recording]
+    return missing
+
+
 def plot(path: Path, rows: list[dict]) -> None:
     plt = pyplot()
     fig, axes = plt.subplots(2, len(rows), figsize=(4.2 * len(rows), 7.5), squeeze=False)
@@ -193,12 +227,19 @@ def run(out: Path, policy: str = "ppo_track", duration: float = 60.0,
                               params={"controllers": ["pid", policy]}, **common))
         wait_until(lambda: len(commands) > 5 and len(states_raw) > 5, 60, "the graph to come up",
                    graph)
-        # Setpoints are latched with depth 1: a controller whose subscription is matched only
-        # after a segment has started gets its newest setpoint then and holds until that
-        # moment (seen once: PID held still for 2.3 s of the circle). Start once the graph
-        # shows every reader of cdpr/setpoint: the two controllers, the recorder, this client.
-        wait_until(lambda: client.node.count_subscribers("/cdpr/setpoint") >= 4, 30,
-                   "the controllers to subscribe to cdpr/setpoint", graph)
+        # Start a segment only once every controller has discovered the trajectory_publisher
+        # and the robot itself (its own view, in its diagnostics: what this client or the graph
+        # sees says nothing about it) and the recorder has subscribed to every recorded topic.
+        # Started earlier, a controller that has not yet found cdpr/setpoint holds still: PID
+        # held 0.8 to 3 s of the first circle in 2 of 3 runs (29 and 88 mm RMS).
+        topics = recorded_topics(policy)
+
+        def missing() -> list[str]:
+            return unready(diagnostics, ["pid_controller", policy],
+                           recorder_topics(client, topics), topics)
+
+        wait_until(lambda: not missing(), 60, "every node to discover its inputs", graph,
+                   describe=lambda: "; ".join(missing()))
         side = "sim_node" if robot == "sim" else "servo_driver + state_estimator"
         print(f"graph up: {side}, pid_controller, policy_controller "
               f"({policy}), trajectory_publisher, command_arbiter; recording {bag}")

@@ -246,8 +246,10 @@ class GraphClient:
 
 
 def wait_until(predicate: Callable[[], bool], timeout: float, what: str,
-               graph: Graph | None = None, poll: float = 0.02) -> None:
-    """Wait for ``predicate``; raise TimeoutError naming ``what`` (and dead nodes) if it fails."""
+               graph: Graph | None = None, poll: float = 0.02,
+               describe: Callable[[], str] | None = None) -> None:
+    """Wait for ``predicate``; raise TimeoutError naming ``what`` (and dead nodes) if it fails,
+    with ``describe()`` (what is still missing) appended."""
     end = time.monotonic() + timeout
     while time.monotonic() < end:
         if predicate():
@@ -255,4 +257,5 @@ def wait_until(predicate: Callable[[], bool], timeout: float, what: str,
         if graph is not None:
             graph.check_running()
         time.sleep(poll)
-    raise TimeoutError(f"timed out after {timeout} s waiting for {what}")
+    detail = f": {describe()}" if describe is not None else ""
+    raise TimeoutError(f"timed out after {timeout} s waiting for {what}{detail}")
