@@ -46,6 +46,7 @@ from cdpr_ros.ros.conversions import ns_to_stamp, set_xyz, stamp_to_ns
 from cdpr_ros.ros.params import Param, ParameterTable, finite_vector, period_of
 from cdpr_ros.ros.robot_boundary import RobotBoundary
 from cdpr_ros.ros.runner import run_node
+from cdpr_ros.ros.scheduling import SCHEDULING
 from sim_node.markers import markers
 
 PARAMETERS = ParameterTable(
@@ -76,7 +77,7 @@ PARAMETERS = ParameterTable(
     Param("actuation_noise", 0.0, "tension noise std", unit="N", low=0.0, high=10.0),
     Param("mass_error", 0.0, "true mass / model mass - 1", low=-0.9, high=10.0,
           read_only=True),
-) + robot_boundary.PARAMETERS
+) + robot_boundary.PARAMETERS + SCHEDULING
 
 
 def _step_ns(period: float) -> int:

@@ -34,6 +34,7 @@ from cdpr_ros.bags import (
 )
 from cdpr_ros.ros.params import Param, ParameterTable, topic_names_error
 from cdpr_ros.ros.runner import run_node
+from cdpr_ros.ros.scheduling import SCHEDULING
 
 SUBSCRIPTION_DEPTH = 1000  # keep-last depth of the recording subscriptions
 SPLIT_CHECK_PERIOD = 0.1  # s: how often an idle split is checked against max_bag_duration
@@ -58,7 +59,7 @@ PARAMETERS = ParameterTable(
           low=0, high=2**62),
     Param("discovery_period", 0.1, "time between polls of the ROS graph for new topics and "
           "publishers", unit="s", low=0.01, high=60.0, read_only=True),
-)
+) + SCHEDULING
 
 
 def validate(changes: dict[str, Any], values: dict[str, Any]) -> str | None:

@@ -53,6 +53,7 @@ from cdpr_ros.ros.contract import (
 )
 from cdpr_ros.ros.conversions import stamp_to_ns, xyz
 from cdpr_ros.ros.params import Param, ParameterTable
+from cdpr_ros.ros.scheduling import SCHEDULING
 
 PARAMETERS = ParameterTable(
     Param("robot", "cdpr4", "robot description name or YAML path", read_only=True),
@@ -65,7 +66,7 @@ PARAMETERS = ParameterTable(
     Param("output_topic", COMMAND_TOPIC,
           "where commands go (cdpr/<name>/cable_forces behind a command_arbiter)",
           read_only=True),
-)
+) + SCHEDULING
 """The parameters every controller node has; a subclass adds its own and ``controller_name``
 (whose default is the subclass's)."""
 

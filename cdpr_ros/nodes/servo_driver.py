@@ -43,6 +43,7 @@ from cdpr_ros.ros.conversions import ns_to_stamp, stamp_to_ns
 from cdpr_ros.ros.params import Param, ParameterTable, finite_vector, period_of
 from cdpr_ros.ros.robot_boundary import RobotBoundary
 from cdpr_ros.ros.runner import run_node
+from cdpr_ros.ros.scheduling import SCHEDULING
 
 BUSES = ("sim", "dynamixel")
 
@@ -66,7 +67,7 @@ PARAMETERS = ParameterTable(
           unit="s", low=0.0, high=0.1, read_only=True),
     Param("sim_encoder_counts", 4096, "simulated bus: encoder counts per drum revolution",
           low=16, high=1 << 24, read_only=True),
-) + robot_boundary.PARAMETERS
+) + robot_boundary.PARAMETERS + SCHEDULING
 
 
 class _SafeBrakes:

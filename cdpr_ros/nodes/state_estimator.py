@@ -42,6 +42,7 @@ from cdpr_ros.ros.contract import CABLE_STATES_QOS, CABLE_STATES_TOPIC, STATE_QO
 from cdpr_ros.ros.conversions import stamp_to_ns
 from cdpr_ros.ros.params import Param, ParameterTable
 from cdpr_ros.ros.runner import run_node
+from cdpr_ros.ros.scheduling import SCHEDULING
 from cdpr_ros.safety.status import Level, RecentWindow
 
 _DEFAULTS = EstimatorConfig()
@@ -71,7 +72,7 @@ PARAMETERS = ParameterTable(
           "inconsistent calibration)", unit="m", low=1e-6, high=1.0),
     Param("diagnostics_window", 2.0, "diagnostics report what happened within this window",
           unit="s", low=0.1, high=60.0),
-)
+) + SCHEDULING
 DIAGNOSTIC_NAME = "cdpr/state_estimator"
 REASONS = ("names", *REJECT_REASONS)
 SOLVE_TIMES = 1000  # the solve time p99 is over this many last samples

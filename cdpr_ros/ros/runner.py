@@ -10,6 +10,7 @@ from pathlib import Path
 import yaml
 from rclpy.node import Node
 
+from cdpr_ros.ros.scheduling import apply_thread_priority
 from cdpr_ros.ros.shutdown import ShutdownGuard
 
 
@@ -88,6 +89,7 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
     try:
         node = factory()
         guard.name = node.get_name()
+        apply_thread_priority(node)  # before the executor: its threads inherit it
         executor = make_executor(os.environ.get("CDPR_EXECUTOR", "events"))
         executor.add_node(node)
         # spin_once in a loop rather than spin(): the EventsExecutor's spin() never returns to
