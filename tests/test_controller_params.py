@@ -16,9 +16,10 @@ from cdpr_ros.reference.trajectories import waypoints
 
 
 def test_tables_share_the_controller_base_and_name_their_choices():
-    base = ("robot", "control_rate", "trigger", "output_topic", "controller_name")
+    base = ("robot", "control_rate", "trigger", "output_topic", "thread_priority",
+            "controller_name")
     for table in (pid_controller.PARAMETERS, policy_controller.PARAMETERS):
-        assert tuple(table.params)[:5] == base
+        assert tuple(table.params)[:6] == base
         assert table["trigger"].choices == ("timer", "state")
     assert pid_controller.PARAMETERS["controller_name"].default == "pid"
     assert policy_controller.PARAMETERS["controller_name"].default == "policy"

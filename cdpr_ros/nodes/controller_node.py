@@ -2,7 +2,9 @@
 
 ``trigger: timer`` (real time): a timer at ``control_rate`` arms the controller and the next
 state to arrive is used at once, so each command is computed from a state one transport
-latency old rather than up to one state period old. ``trigger: state`` (lockstep): one command
+latency old rather than up to one state period old; a state not used yet that arrived at most
+1 ms (half a period at most) before the tick is used at the tick
+(:class:`~cdpr_ros.control.tick_trigger.TickTrigger`). ``trigger: state`` (lockstep): one command
 per new state stamp, computed as soon as the setpoint of that same stamp is there, so a
 lockstep run is deterministic (setpoints are kept by stamp, so a source that runs ahead of the
 sim, e.g. a bag_player replaying recorded setpoints, is paired right too). Either way the
@@ -36,6 +38,7 @@ from rclpy.timer import Timer
 
 from cdpr_ros.control.base import Controller, State
 from cdpr_ros.control.loop_stats import LoopStats, loop_level
+from cdpr_ros.control.tick_trigger import TickTrigger, fresh_window
 from cdpr_ros.model.robot import RobotDescription, load_robot
 from cdpr_ros.reference.setpoints import (
     PAIRING_CAPACITY,
@@ -108,7 +111,7 @@ class ControllerNode(Node):
         self.state: EndEffectorState | None = None
         self.tracker = SetpointTracker()
         self.pairing = StampPairing()
-        self.armed = False
+        self.trigger = TickTrigger(fresh_window(self.dt))
         self.pub = self.create_publisher(CableForces, self.values["output_topic"], COMMAND_QOS)
         self.state_sub = self.create_subscription(EndEffectorState, STATE_TOPIC, self._on_state,
                                                   STATE_QOS)
@@ -167,6 +170,7 @@ class ControllerNode(Node):
                 self.timer.timer_period_ns = int(round(1e9 / self.values["control_rate"]))
                 self.timer.reset()
             self.loop.set_period(self.dt)
+            self.trigger.fresh = fresh_window(self.dt)
         if "controller_name" in changes:
             self.controller_name = str(self.values["controller_name"])
         self.apply_parameters(changes)
@@ -183,8 +187,7 @@ class ControllerNode(Node):
         self.tracker.observe(p)
         if self.lockstep:
             self._try_lockstep()
-        elif self.armed:
-            self.armed = False
+        elif self.trigger.state(self._state_at):
             self._compute_and_publish()
 
     def _on_setpoint(self, msg: TrajectorySetpoint) -> None:
@@ -206,7 +209,8 @@ class ControllerNode(Node):
             self._compute_and_publish()
 
     def _on_timer(self) -> None:
-        self.armed = True
+        if self.trigger.tick(time.monotonic()):
+            self._compute_and_publish()
 
     # ---------------------------------------------------------------------- control
     def _compute_and_publish(self) -> None:
