@@ -4,6 +4,9 @@ sim_node (``state_rate`` 500 Hz, ``expected_command_period`` 2 ms: watchdog at 5
 counted beyond 3 ms), pid_controller at 500 Hz, trajectory_publisher (the circle, restarted
 each time it ends) and a bag_recorder recording ``/cdpr/state``, ``/cdpr/cable_forces`` and
 ``/cdpr/setpoint``, each a process of its installed executable, on DDS kept on this host.
+Each node runs at its :data:`PRIORITIES` ``thread_priority`` (SCHED_FIFO, as ros2_control runs
+its control loop; ``--no-realtime``: all on the normal scheduler, which on this 2-core machine
+loses states and commands whenever other work takes the CPU for more than a period).
 After a warm-up the run lasts ``--duration`` s (default 600) and writes ``results/soak.json``
 and the soak section of ``results/reliability.md``; the exit status is 1 if a target is missed.
 
@@ -71,6 +74,10 @@ TARGETS = {"lost_commands": 0, "rate_fraction": 0.995, "rss_growth": 0.05}
 LATE = 1.5  # an interval longer than this many nominal periods is a gap
 SIM = "cdpr/sim_node"
 PID = "cdpr/pid_controller"
+PRIORITIES = {"sim_node": 60, "pid_controller": 55, "bag_recorder": 50,
+              "trajectory_publisher": 45}
+"""thread_priority (SCHED_FIFO) of each node, the robot's loop highest (ros2_control runs its
+loop at 50); ``--no-realtime`` runs every node on the normal scheduler."""
 
 
 # ------------------------------------------------------------------------ environment
@@ -246,11 +253,12 @@ def controller_total(graph: Any, nodes: dict[str, Any], diags: list[tuple[float,
 
 def run_soak(duration: float, *, env: dict[str, str] | None = None,
              workdir: Path | None = None, warmup: float = WARMUP_S,
-             log: Callable[[str], None] = print) -> dict[str, Any]:
+             log: Callable[[str], None] = print, realtime: bool = True) -> dict[str, Any]:
     """Run the soak for ``duration`` s after ``warmup`` s; the figures and targets (a dict,
     as results/soak.json holds it). The bag and node logs go to ``workdir`` (a temp dir,
     removed, if None). ``env``: the nodes' environment (:func:`isolated_env` if None; this
-    process's rclpy must already run in the same one)."""
+    process's rclpy must already run in the same one). ``realtime``: each node at its
+    :data:`PRIORITIES` thread_priority, else all on the normal scheduler."""
     from cdpr_msgs.msg import CableForces, EndEffectorState, TrajectorySetpoint
     from diagnostic_msgs.msg import DiagnosticArray  # type: ignore[import-untyped]
     from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -269,7 +277,9 @@ def run_soak(duration: float, *, env: dict[str, str] | None = None,
     try:
         with Graph() as graph, GraphClient("soak_observer") as client:
             def add(name: str, params: dict[str, Any]) -> NodeProcess:
-                nodes[name] = graph.add(NodeProcess(name, env=env, log_dir=work, params=params))
+                priority = {"thread_priority": PRIORITIES[name]} if realtime else {}
+                nodes[name] = graph.add(NodeProcess(name, env=env, log_dir=work,
+                                                    params={**params, **priority}))
                 return nodes[name]
 
             diags = client.collect(DiagnosticArray, "/diagnostics", deep)
@@ -376,7 +386,8 @@ def run_soak(duration: float, *, env: dict[str, str] | None = None,
                   "pid_controller": {"control_rate": RATE_HZ},
                   "trajectory_publisher": {"trajectory": "circle", "period": CIRCLE_PERIOD_S,
                                            "restarted_every_s": restart_every},
-                  "bag_recorder": {"topics": TOPICS}},
+                  "bag_recorder": {"topics": TOPICS},
+                  "thread_priority": PRIORITIES if realtime else "none (normal scheduler)"},
         "commands": {
             "sent": sent, "applied": applied, "lost": lost,
             "recorded_between_quiet_moments": recorded_in_window,
@@ -436,6 +447,9 @@ def summary_lines(r: dict[str, Any]) -> list[str]:
         f"{r['machine']['cpu_count']} CPUs, busy {r['machine']['busy_fraction']:.0%} (this "
         f"graph {sum(r['cpu_cores'].values()):.2f} cores, other work "
         f"{r['machine']['other_cores']:.2f})",
+        "thread_priority (SCHED_FIFO): " + (
+            ", ".join(f"{n} {p}" for n, p in prio.items()) if isinstance(
+                prio := r["graph"].get("thread_priority", "not set"), dict) else str(prio)),
         f"commands over the window: sent {c['sent']}, applied {c['applied']}, lost "
         f"{c['lost']}, rejected {c['rejected']}"
         + "".join(f", {k} {v}" for k, v in c["rejected_by_reason"].items() if v)
@@ -489,6 +503,8 @@ def main(argv: list[str] | None = None) -> int:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--duration", type=float, default=600.0, help="s, after the warm-up")
     parser.add_argument("--warmup", type=float, default=WARMUP_S, help="s")
+    parser.add_argument("--no-realtime", action="store_true",
+                        help="every node on the normal scheduler (default: PRIORITIES)")
     parser.add_argument("--out", type=Path, default=RESULTS, help="the JSON to write")
     parser.add_argument("--report", default=str(REPORT),
                         help="Markdown whose soak section is rewritten ('' = none)")
@@ -510,7 +526,8 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.update(env)  # this process's rclpy (the observer) in the same domain
     if args.keep is not None:
         args.keep.mkdir(parents=True, exist_ok=False)
-    result = run_soak(args.duration, env=env, workdir=args.keep, warmup=args.warmup)
+    result = run_soak(args.duration, env=env, workdir=args.keep, warmup=args.warmup,
+                      realtime=not args.no_realtime)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2) + "\n")
     for line in summary_lines(result):

@@ -4,11 +4,11 @@ processes over real DDS (isolated domain).
 
 Asserted as in the soak: no command lost between the controller and the sim (exact counts at
 two quiet moments), the recorder got every command the controller counted, and no node's RSS
-grows by 5 % or more. The rates are asserted at RATE_FRACTION of nominal, not the soak's 99.5 %:
-the 500 Hz graph takes about 1.1 to 1.5 of this machine's 2 cores (the soak's per-node CPU
-figures), so beside other test runs it achieves what CPU it gets (measured here with other
-sessions' graph tests running: states 73 to 98 %, commands 42 to 92 % of 500 Hz). This test
-guards the counting and the loop running; the 99.5 % target is the soak's, on a quiet machine.
+grows by 5 % or more. The nodes run at the soak's thread_priority (SCHED_FIFO) where the
+process may; the rates are asserted only at RATE_FRACTION of nominal, a guard that the loop runs:
+on the normal scheduler beside other test runs the 500 Hz graph achieves what CPU it gets
+(measured here: states 73 to 98 %, commands 42 to 92 % of 500 Hz). The 99.5 % target is the
+soak's (``make soak``, results/soak.json).
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ import json
 
 import pytest
 
-from bench.soak import TARGETS, run_soak, summary_lines
+from bench.soak import PRIORITIES, TARGETS, run_soak, summary_lines
 
 pytestmark = pytest.mark.ros
 DURATION_S = 20.0
@@ -38,3 +38,4 @@ def test_soak_20s_loses_no_command_and_keeps_memory(ros_env, tmp_path):
     assert result["command_stream"]["fraction"] >= RATE_FRACTION, result["command_stream"]
     assert result["duration_s"] == pytest.approx(DURATION_S, abs=1.0)
     assert all(code == 0 for code in result["exit_codes"].values()), result["exit_codes"]
+    assert result["graph"]["thread_priority"] == PRIORITIES
