@@ -2,6 +2,10 @@
 
 ``cdpr-train export NAME [--all] [--dir DIR]`` writes the pickle-free export of a policy of the
 manifest (what the nodes run); training exports the policy it saves.
+
+``cdpr-train tune --config YAML --study NAME [--storage URL] [--trials N]`` runs one worker of an
+Optuna study over the YAML's hyper-parameters (:mod:`cdpr_ros.evaluation.hpo`); more workers,
+here or on other machines, join it with the same study name and storage.
 """
 
 from __future__ import annotations
@@ -9,6 +13,7 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import Any
 
 from cdpr_ros.paths import config_dir, policies_dir
 
@@ -39,12 +44,76 @@ def export_main(argv: list[str]) -> int:
     return 0
 
 
+def tune_main(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(
+        prog="cdpr-train tune",
+        description="one worker of an Optuna study (TPE, median pruning) over a training "
+                    "config's hyper-parameters; workers with the same --study and --storage "
+                    "share it. At the end: the best trial and its config as best.yaml")
+    parser.add_argument("--config", type=Path, required=True,
+                        help="training YAML whose values are searched around")
+    parser.add_argument("--study", required=True, help="study name (shared by its workers)")
+    parser.add_argument("--storage", default=None,
+                        help="SQLAlchemy URL (postgresql://..., mysql+pymysql://..., "
+                             "sqlite:///FILE) or journal:PATH (a journal file on a shared disk); "
+                             "default sqlite:///runs/optuna/STUDY.db")
+    parser.add_argument("--trials", type=int, default=10, help="trials of this worker")
+    parser.add_argument("--timesteps", type=int, default=None,
+                        help="steps per trial (default: the config's total_timesteps)")
+    parser.add_argument("--seed", type=int, default=None,
+                        help="this worker's sampler seed (default: random; give each worker "
+                             "its own). Trials train with the config's seed")
+    parser.add_argument("--evaluations", type=int, default=4,
+                        help="scores per trial, the last at its end (the earlier ones feed "
+                             "the pruner)")
+    parser.add_argument("--log-dir", type=Path, default=None,
+                        help="trial monitor CSVs and best.yaml (default: runs/optuna/STUDY)")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads")
+    args = parser.parse_args(argv)
+
+    from cdpr_ros.evaluation.hpo import (
+        OBJECTIVE,
+        NoCompletedTrialError,
+        TuneError,
+        display_url,
+        tune,
+        worker_id,
+    )
+
+    def announce(study: Any, url: str, seed: int) -> None:
+        print(f"study {study.study_name} in {display_url(url)}: {len(study.trials)} trials so "
+              f"far; worker {worker_id()} runs {args.trials} with sampler seed {seed} "
+              f"(objective {OBJECTIVE}, minimized)", flush=True)
+
+    try:
+        result = tune(args.config, args.study, args.storage, args.trials, args.timesteps,
+                      args.seed, args.evaluations, args.log_dir, args.threads, announce)
+    except TuneError as exc:
+        print(f"cdpr-train tune: {exc}", file=sys.stderr)
+        return 2
+    except NoCompletedTrialError as exc:
+        print(f"cdpr-train tune: {exc}", file=sys.stderr)
+        return 1
+    best = result.best
+    counts = ", ".join(f"{n} {state.lower()}" for state, n in sorted(result.states.items()))
+    print(f"study {args.study}: {len(result.study.trials)} trials ({counts})")
+    print(f"best trial {best.number} by {best.user_attrs.get('worker')}: "
+          f"{OBJECTIVE} = {best.value:.6g}")
+    for key, value in best.params.items():
+        print(f"  {key}: {value}")
+    print(f"wrote {result.best_yaml} (train it: cdpr-train --config {result.best_yaml})")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv[:1] == ["export"]:
         return export_main(argv[1:])
-    parser = argparse.ArgumentParser(prog="cdpr-train", description=__doc__)
-    parser.add_argument("--algo", required=True,
+    if argv[:1] == ["tune"]:
+        return tune_main(argv[1:])
+    parser = argparse.ArgumentParser(prog="cdpr-train", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--algo",
                         help="trpo, ppo, ppo_discrete, td3 or ddpg (reads config/train/ALGO.yaml)")
     parser.add_argument("--config", type=Path, help="hyper-parameter YAML (overrides --algo's)")
     parser.add_argument("--out", type=Path, default=None,
@@ -61,6 +130,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-progress", action="store_true")
     parser.add_argument("--threads", type=int, default=1, help="torch threads")
     args = parser.parse_args(argv)
+    if args.algo is None and args.config is None:
+        parser.error("give --algo or --config")
 
     from cdpr_ros.rl.training import TrainSpec, train
 
