@@ -298,8 +298,8 @@ def test_node_start_up_errors_name_the_parameter(ctx, name, value, match):
 def test_node_gains_follow_committed_parameters(ctx):
     from cdpr_ros.nodes.model_based_controller import PARAMETERS, ModelBasedControllerNode
 
-    assert tuple(PARAMETERS.params)[:5] == ("robot", "control_rate", "trigger", "output_topic",
-                                            "controller_name")
+    assert tuple(PARAMETERS.params)[:6] == ("robot", "control_rate", "trigger", "output_topic",
+                                            "thread_priority", "controller_name")
     assert PARAMETERS["controller_name"].default == "model_based"
     node = ModelBasedControllerNode(context=ctx, parameter_overrides=[_param("robot", "cdpr8")])
     try:
