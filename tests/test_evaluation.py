@@ -100,3 +100,60 @@ def test_tuning_improves_on_its_start():
     start = PIDGains(kp=10.0, ki=3.0, kd=4.0)
     gains, cost = tune_pid(ROBOT, 0.1, start=start, max_evals=12)
     assert cost < tuning_cost(ROBOT, start, 0.1)
+
+
+def test_model_based_is_a_default_controller_with_its_gains_per_dt():
+    """`cdpr-eval all` runs model_based beside pid and the policies, and each dt of the sweep
+    gets its own row of config/model_based_gains.yaml."""
+    import yaml
+
+    from cdpr_ros.control.model_based import ModelBasedController
+    from cdpr_ros.evaluation.experiments import SWEEP_DTS, available_controllers
+    from cdpr_ros.evaluation.runs import make_controller
+    from cdpr_ros.paths import config_dir
+
+    names = available_controllers()
+    assert {"pid", "model_based", "trpo", "ppo_track"} <= set(names)
+    assert available_controllers(["pid"]) == ["pid"]
+    table = yaml.safe_load((config_dir() / "model_based_gains.yaml").read_text())["gains"]
+    for dt in SWEEP_DTS:
+        ctrl = make_controller("model_based", ROBOT, dt)
+        assert isinstance(ctrl, ModelBasedController)
+        assert (ctrl.gains.kp, ctrl.gains.kd, ctrl.gains.ki) == (
+            table[dt]["kp"], table[dt]["kd"], table[dt]["ki"])
+
+
+def test_sweep_and_robustness_rows_carry_their_plant(tmp_path):
+    """Both run the fine and the paper plant whatever --mode says, one row per plant."""
+    from cdpr_ros.evaluation.experiments import dt_sweep, robustness
+    from cdpr_ros.model.dynamics import Realism
+
+    sweep = dt_sweep(tmp_path, ["pid", "model_based"], "paper", dts=(0.5,))
+    assert sweep["plants"] == ["fine", "paper"]
+    keys = [(r["plant"], r["protocol"], r["controller"]) for r in sweep["rows"]]
+    assert keys == [(plant, protocol, name) for plant in ("fine", "paper")
+                    for protocol in ("waypoint", "timed") for name in ("pid", "model_based")]
+    by_key = {(r["plant"], r["protocol"], r["controller"]): r["rms_m"] for r in sweep["rows"]}
+    assert by_key["fine", "timed", "pid"] != by_key["paper", "timed", "pid"]
+    assert json.loads((tmp_path / "dt_sweep.json").read_text()) == sweep
+    assert (tmp_path / "dt_sweep.png").stat().st_size > 10_000
+
+    conditions = {"nominal": Realism(), "mass +20 %": Realism(mass_error=0.2)}
+    table = robustness(tmp_path, ["pid"], "fine", trajectories=("circle",),
+                       conditions=conditions)
+    assert [(r["plant"], r["condition"]) for r in table["rows"]] == [
+        (plant, c) for plant in ("fine", "paper") for c in conditions]
+    assert json.loads((tmp_path / "robustness.json").read_text())["rows"] == table["rows"]
+    md = (tmp_path / "robustness.md").read_text()
+    assert "| plant | condition |" in md and "| paper | mass +20 % | pid |" in md
+
+
+def test_all_skips_paper_table_without_the_authors_models(tmp_path):
+    from cdpr_ros.cli.eval import paper_table_plan
+
+    folder, line = paper_table_plan({})
+    assert folder is None
+    assert "paper-table skipped" in line and "CDPR_AUTHORS_MODELS is not set" in line
+    assert paper_table_plan({"CDPR_AUTHORS_MODELS": str(tmp_path)})[0] == tmp_path
+    with pytest.raises(FileNotFoundError, match="CDPR_AUTHORS_MODELS"):
+        paper_table_plan({"CDPR_AUTHORS_MODELS": str(tmp_path / "missing")})

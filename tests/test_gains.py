@@ -1,11 +1,20 @@
-"""The tuned PID gains file: written by save_gains, read by load_gains (nearest dt)."""
+"""The tuned gains files: written by save_gains, read by load_gains (nearest dt); the tables
+re-tuned for the paper plant and the tuner's objectives."""
 
 from __future__ import annotations
+
+import dataclasses
 
 import pytest
 import yaml
 
-from cdpr_ros.control.gains import default_gains_file, load_gains, save_gains
+from cdpr_ros.control.gains import (
+    GAIN_TYPES,
+    default_gains_file,
+    load_gains,
+    load_table,
+    save_gains,
+)
 from cdpr_ros.control.pid import PIDGains
 
 
@@ -74,3 +83,76 @@ def test_save_refuses_to_merge_into_a_bad_file(tmp_path):
             save_gains(path, {0.1: (PIDGains(), 0.0)}, "fine")
         assert str(path) in str(info.value)
         assert path.read_text() == text  # left as it was
+
+
+# ------------------------------------------- the tables re-tuned for the paper plant (Table 1)
+@pytest.mark.parametrize("kind", ["pid", "model_based"])
+def test_the_paper_plant_tables(kind):
+    """config/<kind>_gains_paper.yaml: dt = 0.1 s only, tuned in the paper plant for the
+    waypoint protocol; its entry loads as the kind's gains, differs from the fine plant's
+    table, and its tuning cost is what the tuning set gives with those gains."""
+    from cdpr_ros.evaluation.experiments import paper_gains_file
+    from cdpr_ros.evaluation.tuning import tuning_cost
+    from cdpr_ros.model.robot import load_robot
+
+    path = paper_gains_file(kind)
+    assert path == default_gains_file(kind).with_name(f"{kind}_gains_paper.yaml")
+    data = yaml.safe_load(path.read_text())
+    assert list(data["gains"]) == [0.1]
+    assert data["mode"] == "paper" and data["objective"] == "waypoint"
+    entry = data["gains"][0.1]
+    gains = load_table(GAIN_TYPES[kind], path, 0.1)
+    assert dataclasses.asdict(gains) == {k: v for k, v in entry.items() if k != "tuning_cost_m"}
+    assert gains != load_table(GAIN_TYPES[kind], None, 0.1)
+    cost = tuning_cost(load_robot(), gains, 0.1, "paper", objective="waypoint")
+    assert cost == pytest.approx(entry["tuning_cost_m"], abs=1e-6)
+
+
+def test_waypoint_objective_leaves_out_timed_tracking():
+    """tuning_cost sums the waypoint protocol on the tuning ring and hops and timed tracking
+    of the ring's circle; the 'waypoint' objective (for Table 1) the first two only, and
+    tune() minimises the objective it is given."""
+    from cdpr_ros.control.pid import PIDController
+    from cdpr_ros.evaluation.protocols import run_timed
+    from cdpr_ros.evaluation.tuning import (
+        TUNING_CENTRE,
+        TUNING_RADIUS,
+        tune,
+        tuning_cost,
+    )
+    from cdpr_ros.model.robot import load_robot
+    from cdpr_ros.reference.trajectories import make_timed
+
+    robot = load_robot()
+    gains = load_gains(None, 0.1)
+    both = tuning_cost(robot, gains, 0.1, "paper")
+    waypoint = tuning_cost(robot, gains, 0.1, "paper", objective="waypoint")
+    circle = make_timed("circle", period=8.0, centre=TUNING_CENTRE, radius=TUNING_RADIUS)
+    timed = run_timed(PIDController(robot, gains), robot, circle, 0.1, "paper").rms
+    assert timed > 1e-4
+    assert both == pytest.approx(waypoint + timed, rel=1e-12)
+    tuned, cost = tune("pid", robot, 0.1, "paper", max_evals=6, objective="waypoint")
+    assert cost == pytest.approx(tuning_cost(robot, tuned, 0.1, "paper", objective="waypoint"),
+                                 rel=1e-12)
+    with pytest.raises(ValueError, match="objective"):
+        tuning_cost(robot, gains, 0.1, objective="timed")
+    with pytest.raises(ValueError, match="objective"):
+        tune("pid", robot, 0.1, objective="timed")
+
+
+@pytest.mark.parametrize("kind", ["pid", "model_based"])
+def test_paper_gains_files_name_the_command_that_made_them(kind):
+    """config/<kind>_gains_paper.yaml says which `cdpr-eval tune` wrote it; that command line
+    parses to the paper plant, the waypoint objective and the fine table as the start."""
+    import shlex
+
+    from cdpr_ros.cli.eval import build_parser
+    from cdpr_ros.paths import config_dir
+
+    data = yaml.safe_load((config_dir() / f"{kind}_gains_paper.yaml").read_text())
+    argv = shlex.split(data["command"])
+    assert argv[:2] == ["cdpr-eval", "tune"]
+    args = build_parser().parse_args(argv[1:])
+    assert (args.controller, args.dt, args.mode) == (kind, [0.1], "paper")
+    assert (args.objective, args.start, args.restarts) == ("waypoint", "table", 20)
+    assert data["objective"] == "waypoint" and data["mode"] == "paper"

@@ -296,3 +296,92 @@ def test_paper_table_needs_the_authors_folder(tmp_path, capsys, monkeypatch):
     assert eval_main(["paper-table", "--authors-models", str(tmp_path), "--out",
                       str(tmp_path)]) == 2
     assert "none of the authors' models is in" in capsys.readouterr().err
+
+
+# ------------------------------------------ our tuned controllers, re-tuned for this plant
+def test_retuned_rows_read_the_paper_plant_tables():
+    """pid_retuned and model_based_retuned: the kind on config/<kind>_gains_paper.yaml (tuned
+    in the paper plant); pid and model_based: on their package tables (the fine plant's)."""
+    from cdpr_ros.control.gains import GAIN_TYPES, load_table
+    from cdpr_ros.evaluation.experiments import RETUNED, paper_gains_file, table_1_controller
+
+    assert RETUNED == {"pid_retuned": "pid", "model_based_retuned": "model_based"}
+    for label, kind in RETUNED.items():
+        retuned, source = table_1_controller(label, ROBOT)
+        assert retuned.gains == load_table(GAIN_TYPES[kind], paper_gains_file(kind), DT)
+        assert source == {"file": f"config/{kind}_gains_paper.yaml", "tuned_in": "paper",
+                          "objective": "waypoint", "periods_s": [0.1]}
+        fine, fine_source = table_1_controller(kind, ROBOT)
+        assert fine.gains == load_table(GAIN_TYPES[kind], None, DT) != retuned.gains
+        assert fine_source["file"] == f"config/{kind}_gains.yaml"
+        assert fine_source["tuned_in"] == "fine"
+    assert table_1_controller("trpo", ROBOT)[1] is None
+
+
+def test_retuned_rows_refuse_a_table_tuned_elsewhere(tmp_path, capsys):
+    """A re-tuned row's table must say it was tuned in the paper plant and hold dt = 0.1 s;
+    paper-table says so, naming the file, before it runs anything."""
+    from cdpr_ros.control.gains import default_gains_file, save_gains
+
+    fine = tmp_path / "fine.yaml"
+    fine.write_text(default_gains_file("pid").read_text())
+    other_dt = tmp_path / "other_dt.yaml"
+    save_gains(other_dt, {0.2: (PIDGains(), 0.0)}, "paper")
+    authors = tmp_path / "authors"  # empty: the authors' models would be looked for later
+    authors.mkdir()
+    base = ["paper-table", "--authors-models", str(authors), "--out", str(tmp_path),
+            "--controllers", "pid_retuned", "--retuned-gains"]
+    for path, says in ((fine, "tuned in the fine plant"), (other_dt, "no gains for dt = 0.1 s")):
+        assert eval_main([*base, f"pid={path}"]) == 2
+        err = capsys.readouterr().err
+        assert says in err and str(path) in err, err
+    assert eval_main([*base, "lqr=x.yaml"]) == 2
+    assert "KIND=FILE" in capsys.readouterr().err
+    assert not (tmp_path / "paper_exact_table.json").exists()
+
+
+def test_paper_table_runs_the_retuned_rows_on_their_table(tmp_path):
+    """With a stand-in for the authors' TRPO (our trpo.zip under their file name),
+    paper_exact_table's pid_retuned rows are the PID on config/pid_gains_paper.yaml in the
+    authors' order, its pid rows the PID on config/pid_gains.yaml; the table names each
+    tuned row's file."""
+    from cdpr_ros.control.gains import default_gains_file, load_gains
+    from cdpr_ros.evaluation.experiments import paper_exact_table, paper_gains_file
+
+    authors = tmp_path / "authors"
+    authors.mkdir()
+    shutil.copy(policies_dir() / "trpo.zip", authors / "trpo_cdpr4_model.zip")
+    table = paper_exact_table(tmp_path, authors, ["pid", "pid_retuned"])
+    rms = {(r["controller"], r["trajectory"], r["spiral_points"]): r["rms_m"]
+           for r in table["rows"]}
+    config = TaskConfig(dt=DT, mode="paper_exact")
+    for label, path in (("pid_retuned", paper_gains_file("pid")),
+                        ("pid", default_gains_file("pid"))):
+        alone = run_in_authors_order(PIDController(ROBOT, load_gains(path, DT)), ROBOT,
+                                     {"circle": waypoints("circle", 20),
+                                      "spiral1": waypoints("spiral1", 60)}, config)
+        assert rms[label, "circle", None] == alone["circle"].rms
+        assert rms[label, "spiral1", 60] == alone["spiral1"].rms
+        assert table["gains"][label]["file"] == f"config/{path.name}"
+    assert rms["pid_retuned", "circle", None] != rms["pid", "circle", None]
+    notes = (tmp_path / "paper_exact_table.md").read_text()
+    assert ("pid_retuned: the gains of config/pid_gains_paper.yaml at dt = 0.1 s (re-tuned for "
+            "this plant") in notes
+
+
+def test_the_shipped_retuned_rows_are_on_the_paper_plant_tables():
+    """results/paper_exact_table.json's pid_retuned and model_based_retuned rows came from
+    config/<kind>_gains_paper.yaml: their circle (the first run after the hover test) is what
+    those gains give in the authors' order."""
+    from cdpr_ros.evaluation.experiments import RETUNED, table_1_controller
+
+    shipped = json.loads((REPO / "results" / "paper_exact_table.json").read_text())
+    circle = {r["controller"]: r["rms_m"] for r in shipped["rows"]
+              if r["trajectory"] == "circle"}
+    config = TaskConfig(dt=DT, mode="paper_exact")
+    for label, kind in RETUNED.items():
+        assert shipped["gains"][label]["file"] == f"config/{kind}_gains_paper.yaml"
+        controller = table_1_controller(label, ROBOT)[0]
+        alone = run_in_authors_order(controller, ROBOT, {"circle": waypoints("circle", 20)},
+                                     config)
+        assert circle[label] == pytest.approx(alone["circle"].rms, abs=1e-12), label

@@ -17,7 +17,8 @@ param_docs = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(param_docs)
 
 # config/*.yaml files that are not node parameter files.
-NOT_PARAMS = {"pid_gains.yaml", "model_based_gains.yaml", "robot_cdpr4.yaml", "robot_cdpr8.yaml",
+NOT_PARAMS = {"pid_gains.yaml", "model_based_gains.yaml", "pid_gains_paper.yaml",
+              "model_based_gains_paper.yaml", "robot_cdpr4.yaml", "robot_cdpr8.yaml",
               "servo_bus.yaml"}
 PARAM_FILES = sorted(p.name for p in CONFIG.glob("*.yaml") if p.name not in NOT_PARAMS)
 

@@ -79,7 +79,8 @@ def rows_of(name: str) -> list[dict]:
 def test_table_1_in_the_fine_plant():
     values = {(r["controller"], r["trajectory"]): r["rms_m"] for r in rows_of("paper_table.json")}
     rows = table_after("**Table 1 in the fine plant**")
-    assert check(rows, values, ["circle", "spiral1", "spiral2"]) == 27
+    assert "model_based" in {n for row in rows for n in controller_names(row[0])}
+    assert check(rows, values, ["circle", "spiral1", "spiral2"]) == 30
 
 
 def test_table_1_in_the_paper_plant():
@@ -97,7 +98,10 @@ def test_timed_tracking_table():
     values = {(r["controller"], r["trajectory"]): r["rms_m"]
               for r in rows_of("tracking_table.json")}
     rows = table_after("**Timed tracking**")
-    assert check(rows, values, ["circle", "spiral1", "spiral2"]) >= 15
+    model_based = [row for row in rows if controller_names(row[0]) == ["model_based"]]
+    assert len(model_based) == 1 and check(model_based, values,
+                                           ["circle", "spiral1", "spiral2"]) == 3
+    assert check(rows, values, ["circle", "spiral1", "spiral2"]) >= 18
 
 
 @pytest.mark.parametrize("marker", ["**Table 1 in the fine plant**",
@@ -129,3 +133,34 @@ def test_physical_limit_table():
                 assert printed(value, text) == text, (plant, condition, controller, trajectory)
                 checked += 1
     assert checked == 72
+
+
+def test_table_1_in_the_paper_plant_retuned_rows_and_bold():
+    """The paper-plant table has the rows re-tuned for that plant (pid_retuned,
+    model_based_retuned), labelled so, with the file's values; a cell is bold exactly when its
+    value is at or below the authors' TRPO in the same column (none in the 60-point columns,
+    where their TRPO has no value)."""
+    values = {}
+    for r in rows_of("paper_exact_table.json"):
+        column = r["trajectory"] if r["spiral_points"] is None else (
+            f"{r['trajectory']}/{r['spiral_points']}")
+        values[(r["controller"], column)] = r["rms_m"]
+    columns = ["circle", "spiral1/60", "spiral2/60", "spiral1/120", "spiral2/120"]
+    rows = table_after("**Table 1 in the paper's plant**")
+    retuned = [row for row in rows if controller_names(row[0])[0].endswith("_retuned")]
+    assert [controller_names(row[0]) for row in retuned] == [["pid_retuned"],
+                                                             ["model_based_retuned"]]
+    assert all("re-tuned for this plant" in row[0] for row in retuned)
+    assert check(retuned, values, columns) == 10
+    bold = 0
+    for row in rows:
+        (name,) = controller_names(row[0])
+        if name.startswith("authors_"):
+            continue
+        for cell, column in zip(row[1:], columns, strict=True):
+            best = values.get(("authors_trpo", column))
+            expected = best is not None and (name, column) in values and (
+                values[(name, column)] <= best)
+            assert cell.startswith("**") == expected, (name, column, cell)
+            bold += expected
+    assert bold >= 10

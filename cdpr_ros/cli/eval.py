@@ -3,6 +3,7 @@
     cdpr-eval tune --dt 0.1 0.05                      # writes config/pid_gains.yaml
     cdpr-eval tune --controller model_based           # writes config/model_based_gains.yaml
     cdpr-eval table --controllers pid trpo --protocol both --out results/
+    cdpr-eval all                                     # every results/ table (see `all -h`)
     cdpr-eval paper-table --authors-models DIR        # the authors' models, paper-exact plant
     cdpr-eval foreign MODEL.zip --algo trpo --obs 9 --action continuous --dt 0.1 \
         --plant paper_exact --points 120               # any SB3 zip, its spaces declared
@@ -13,6 +14,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+from collections.abc import Mapping
 from pathlib import Path
 
 from cdpr_ros.evaluation.experiments import (
@@ -33,26 +35,68 @@ from cdpr_ros.rl.manifest import PolicyError
 AUTHORS_MODELS_ENV = "CDPR_AUTHORS_MODELS"
 RESULTS_HELP = {"paper": "Table 1 (waypoint protocol) beside the paper's numbers",
                 "tracking": "timed tracking table at 10 Hz",
-                "sweep": "dt sweep with a fixed time budget (PID re-tuned per dt)",
-                "robustness": "Table 1 under mass error, sensor noise and delay",
+                "sweep": "dt sweep with a fixed time budget (pid and model_based tuned per "
+                         "dt), in both plants",
+                "robustness": "Table 1 under mass error, sensor noise and delay, in both "
+                              "plants",
                 "metrics": "write each shipped policy's metrics and thresholds into the "
                            "manifest",
-                "all": "all of the above"}
+                "all": f"all of the above ({', '.join(EXPERIMENTS)}), then physical-limit, "
+                       f"and paper-table if ${AUTHORS_MODELS_ENV} is set"}
+MODE_HELP = ("plant of paper, tracking and metrics (and of physical-limit under all); sweep and "
+             "robustness always run both plants, fine and paper (default fine)")
+PHYSICAL_LIMIT_CONTROLLERS = ["pid", "model_based", "trpo_track", "ppo_track"]
+PAPER_EXACT_CONTROLLERS = ["pid", "pid_retuned", "model_based", "model_based_retuned", "trpo",
+                           "trpo_track", "ppo", "ppo_discrete", "ppo_track", "td3", "ddpg"]
+"""What ``cdpr-eval all`` runs beside the authors' models in paper-table (the policies trained
+at dt = 0.1 s, and PID and model_based on their fine-plant and their paper-plant gains)."""
+
+
+def paper_table_plan(environ: Mapping[str, str]) -> tuple[Path | None, str]:
+    """Whether ``cdpr-eval all`` runs paper-table: the authors' models folder from
+    ``$CDPR_AUTHORS_MODELS`` and the line to print, or None and the line saying why it is
+    skipped. A folder that is set but missing is an error (before anything runs)."""
+    folder = environ.get(AUTHORS_MODELS_ENV, "").strip()
+    if not folder:
+        return None, (f"== paper-table skipped: ${AUTHORS_MODELS_ENV} is not set (the "
+                      "authors' models are not shipped; set it to the folder of their "
+                      "notebooks/models/ files); paper_exact_table.* left as they are")
+    path = Path(folder)
+    if not path.is_dir():
+        raise FileNotFoundError(f"${AUTHORS_MODELS_ENV}: authors' models folder not found: "
+                                f"{path}")
+    return path, f"== paper-table: the authors' models in {path}"
 
 
 def _cmd_tune(args: argparse.Namespace) -> int:
-    from cdpr_ros.control.gains import default_gains_file, save_gains
+    import yaml
+
+    from cdpr_ros.control.gains import GAIN_TYPES, default_gains_file, load_table, save_gains
     from cdpr_ros.evaluation.tuning import tune
 
+    if args.restarts < 0:
+        raise ValueError(f"--restarts must be >= 0, got {args.restarts}")
     robot = load_robot(args.robot)
     out = args.out or default_gains_file(args.controller)
     table = {}
     for dt in args.dt:
-        gains, cost = tune(args.controller, robot, dt, args.mode, max_evals=args.evals)
+        start = (load_table(GAIN_TYPES[args.controller], None, dt) if args.start == "table"
+                 else None)
+        gains, cost = tune(args.controller, robot, dt, args.mode, start=start,
+                           max_evals=args.evals, objective=args.objective,
+                           restarts=args.restarts)
         print(f"{args.controller} dt={dt:g} s: kp={gains.kp:.3f} ki={gains.ki:.3f} "
               f"kd={gains.kd:.3f} (tuning cost {cost:.5f} m)", flush=True)
         table[dt] = (gains, cost)
     save_gains(out, table, args.mode)
+    if args.objective != "both" or args.restarts or args.start != "default":
+        data = yaml.safe_load(out.read_text())
+        data["objective"] = args.objective
+        data["command"] = (
+            f"cdpr-eval tune --controller {args.controller} --dt "
+            f"{' '.join(f'{dt:g}' for dt in args.dt)} --mode {args.mode} --evals {args.evals} "
+            f"--objective {args.objective} --start {args.start} --restarts {args.restarts}")
+        out.write_text(yaml.safe_dump(data, sort_keys=False))
     print(f"wrote {out}")
     return 0
 
@@ -72,10 +116,21 @@ def _cmd_results(args: argparse.Namespace) -> int:
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
     controllers = available_controllers(args.controllers)
-    names = list(EXPERIMENTS) if args.command == "all" else [args.command]
+    run_all = args.command == "all"
+    authors, plan = paper_table_plan(os.environ) if run_all else (None, "")
+    names = list(EXPERIMENTS) if run_all else [args.command]
     for name in names:
         print(f"== {name}: {', '.join(controllers)}", flush=True)
         EXPERIMENTS[name](out, controllers, args.mode)
+    if run_all:
+        from cdpr_ros.evaluation.physical_limit import physical_limit_table
+
+        limit = args.controllers or PHYSICAL_LIMIT_CONTROLLERS
+        print(f"== physical-limit: {', '.join(limit)}", flush=True)
+        physical_limit_table(out, limit, args.mode)
+        print(plan, flush=True)
+        if authors is not None:
+            paper_exact_table(out, authors, args.controllers or PAPER_EXACT_CONTROLLERS)
     for md in ("paper_table.md", "tracking_table.md"):
         if (out / md).is_file() and set(names) & {"paper", "tracking"}:
             print((out / md).read_text())
@@ -96,7 +151,14 @@ def _cmd_paper_table(args: argparse.Namespace) -> int:
     if not folder:
         raise ValueError(f"--authors-models is required (or set {AUTHORS_MODELS_ENV}): the "
                          f"folder holding the authors' notebooks/models/ files")
-    paper_exact_table(args.out, Path(folder), args.controllers, args.gains)
+    retuned: dict[str, Path] = {}
+    for item in args.retuned_gains or []:
+        kind, sep, path = item.partition("=")
+        if not sep or kind not in TUNABLE or not path:
+            raise ValueError(f"--retuned-gains takes KIND=FILE with KIND one of "
+                             f"{', '.join(TUNABLE)}, got {item!r}")
+        retuned[kind] = Path(path)
+    paper_exact_table(args.out, Path(folder), args.controllers, args.gains, retuned or None)
     print((args.out / "paper_exact_table.md").read_text())
     return 0
 
@@ -152,7 +214,16 @@ def build_parser() -> argparse.ArgumentParser:
                            "config/<controller>_gains.yaml unless --out")
     tune.add_argument("--dt", type=float, nargs="+", default=[0.1])
     tune.add_argument("--mode", default="fine", choices=["fine", "paper"])
-    tune.add_argument("--evals", type=int, default=80, help="cost evaluations per dt")
+    tune.add_argument("--evals", type=int, default=80, help="cost evaluations per dt (a run)")
+    tune.add_argument("--objective", default="both", choices=["both", "waypoint"],
+                      help="both: waypoint and timed tracking (the nodes' gains); waypoint: the "
+                           "waypoint protocol only (Table 1's, for the paper plant's gains)")
+    tune.add_argument("--start", default="default", choices=["default", "table"],
+                      help="start point: the controller's default for each dt, or its gains "
+                           "table in config/ (tuned in the fine plant)")
+    tune.add_argument("--restarts", type=int, default=0,
+                      help="more Nelder-Mead runs from the best point while one still lowers "
+                           "the cost by > 1 um")
     tune.add_argument("--out", type=Path, default=None)
     tune.set_defaults(func=_cmd_tune)
 
@@ -171,18 +242,18 @@ def build_parser() -> argparse.ArgumentParser:
     table.set_defaults(func=_cmd_table)
 
     for name, text in RESULTS_HELP.items():
-        cmd = sub.add_parser(name, help=text)
+        cmd = sub.add_parser(name, help=text, description=text)
         cmd.add_argument("--controllers", nargs="+", default=None,
-                         help="default: pid and every shipped policy")
-        cmd.add_argument("--mode", default="fine", choices=["fine", "paper"])
+                         help="default: pid, model_based and every shipped policy (under "
+                              "all, physical-limit's default is its own)")
+        cmd.add_argument("--mode", default="fine", choices=["fine", "paper"], help=MODE_HELP)
         cmd.add_argument("--out", type=Path, default=Path("results"))
         cmd.set_defaults(func=_cmd_results)
 
     limit = sub.add_parser("physical-limit", help="timed tracking of the model-based "
                            "controller beside others, under model errors and in the other "
                            "plant (results/physical_limit.*)")
-    limit.add_argument("--controllers", nargs="+",
-                       default=["pid", "model_based", "trpo_track", "ppo_track"])
+    limit.add_argument("--controllers", nargs="+", default=PHYSICAL_LIMIT_CONTROLLERS)
     limit.add_argument("--mode", default="fine", choices=["fine", "paper"])
     limit.add_argument("--out", type=Path, default=Path("results"))
     limit.set_defaults(func=_cmd_physical_limit)
@@ -193,8 +264,17 @@ def build_parser() -> argparse.ArgumentParser:
                        help=f"folder of the authors' notebooks/models/ files (default: "
                             f"${AUTHORS_MODELS_ENV})")
     paper.add_argument("--controllers", nargs="+", default=[],
-                       help="ours to run beside them (default: none)")
-    paper.add_argument("--gains", type=Path, default=None, help="tuned PID gains YAML")
+                       help="ours to run beside them (default: none): policy names; pid and "
+                            "model_based on their package tables (config/<kind>_gains.yaml, "
+                            "tuned in the fine plant, what the nodes run); pid_retuned and "
+                            "model_based_retuned on the tables re-tuned for this plant "
+                            "(config/<kind>_gains_paper.yaml, see --retuned-gains)")
+    paper.add_argument("--gains", type=Path, default=None,
+                       help="another tuned PID gains YAML for the pid rows")
+    paper.add_argument("--retuned-gains", nargs="+", default=None, metavar="KIND=FILE",
+                       help="gains YAML for the <kind>_retuned rows (default: "
+                            "config/<kind>_gains_paper.yaml); it must have been tuned in the "
+                            "paper plant (cdpr-eval tune --mode paper)")
     paper.add_argument("--out", type=Path, default=Path("results"))
     paper.set_defaults(func=_cmd_paper_table)
     _add_foreign(sub)

@@ -1,9 +1,10 @@
 """The research results (``cdpr-eval paper | tracking | sweep | robustness | all``, and
 ``cdpr-eval paper-table``).
 
-Every controller gets the same plant (fine physics unless ``--mode paper``), the same 0-15 N
-limits and the same budget; PID gains come from the tuned table (``cdpr-eval tune``), tuned
-on trajectories that are not evaluated here. :func:`paper_exact_table` runs the authors'
+Every controller gets the same plant (fine physics unless ``--mode paper``; the sweep and
+the robustness table run both plants, :data:`BOTH_PLANTS`), the same 0-15 N limits and the
+same budget; PID and model-based gains come from their tuned tables (``cdpr-eval tune``),
+tuned on trajectories that are not evaluated here. :func:`paper_exact_table` runs the authors'
 published models (not shipped: a folder the user gives) in the ``paper_exact`` plant, in the
 authors' order, with the paper's point counts, and our controllers beside them.
 """
@@ -39,7 +40,12 @@ from cdpr_ros.rl.manifest import read_manifest
 from cdpr_ros.rl.task import TaskConfig
 
 CONTROLLER_ORDER = ("ddpg", "td3", "ppo", "ppo_discrete", "trpo", "trpo_track", "ppo_track",
-                    "ppo_track_slow", "pid")
+                    "ppo_track_slow", "pid", "model_based")
+# controllers built from a tuned gains table (config/<name>_gains.yaml), not a policy file
+TUNED_CONTROLLERS = ("pid", "model_based")
+# the plants the dt sweep and the robustness table run in: the one our policies were trained
+# in, then the authors' explicit Euler at dt (sim-to-sim transfer)
+BOTH_PLANTS = ("fine", "paper")
 # Table 1 of the paper (RMS, m). Their PID row came from another set-up (REFERENCE.md).
 PAPER_TABLE = {
     "ddpg": {"circle": 0.0098, "spiral1": 0.0235, "spiral2": 0.0114},
@@ -99,9 +105,16 @@ CONDITIONS = {
 
 
 def available_controllers(requested: list[str] | None = None) -> list[str]:
+    """``requested``, or by default (in :data:`CONTROLLER_ORDER`) the tuned controllers
+    (:data:`TUNED_CONTROLLERS`) and every shipped policy."""
+    if requested:
+        return requested
     shipped = set(read_manifest()["policies"])
-    names = requested or [c for c in CONTROLLER_ORDER if c == "pid" or c in shipped]
-    return names
+    return [c for c in CONTROLLER_ORDER if c in TUNED_CONTROLLERS or c in shipped]
+
+
+TUNED_NOTE = ("pid and model_based: the gains of their tuned tables (config/pid_gains.yaml, "
+              "config/model_based_gains.yaml, tuned in the fine plant) for the nearest dt.")
 
 
 def paper_table(out: Path, controllers: list[str], mode: str) -> dict:
@@ -119,6 +132,7 @@ def paper_table(out: Path, controllers: list[str], mode: str) -> dict:
         "per waypoint, 600-point spirals, RMS over every step): not comparable.",
         "Each row's paper RMS is its algorithm's row in the paper. The paper's DDPG is SB3's "
         "TD3 without action noise, so td3 and our real ddpg are both set beside it.",
+        TUNED_NOTE,
     ]
     write_table(out / "paper_table", table,
                 [("controller", "controller"), ("trajectory", "trajectory"),
@@ -138,6 +152,7 @@ def tracking_table(out: Path, controllers: list[str], mode: str) -> dict:
         "see the moving reference only as a target: they lag it. td3, ddpg, trpo_track, "
         "ppo_track and ppo_track_slow (at dt = 0.3 s) were trained to track moving references "
         "(cdpr_ros.rl.tracking_task) and see the reference velocity.",
+        TUNED_NOTE,
     ]
     write_table(out / "tracking_table", table,
                 [("controller", "controller"), ("trajectory", "trajectory"),
@@ -148,57 +163,77 @@ def tracking_table(out: Path, controllers: list[str], mode: str) -> dict:
 
 
 def dt_sweep(out: Path, controllers: list[str], mode: str,
-             dts: tuple[float, ...] = SWEEP_DTS) -> dict:
-    """Fig. 2 done right: a fixed time budget per waypoint (3.2 s) at every dt."""
+             dts: tuple[float, ...] = SWEEP_DTS,
+             plants: tuple[str, ...] = BOTH_PLANTS) -> dict:
+    """Fig. 2 done right: a fixed time budget per waypoint (3.2 s) at every dt, in each of
+    ``plants`` (rows carry ``plant``; ``mode`` is not used: both plants are run)."""
     robot = load_robot()
     rows = []
-    for dt in dts:
-        for protocol in ("waypoint", "timed"):
-            table, _ = evaluate(controllers, ["circle"], protocol, dt, mode, robot,
-                                 budget_s=3.2)
-            for row in table["rows"]:
-                rows.append({"dt": dt, "protocol": protocol, **row})
+    for plant in plants:
+        for dt in dts:
+            for protocol in ("waypoint", "timed"):
+                table, _ = evaluate(controllers, ["circle"], protocol, dt, plant, robot,
+                                    budget_s=3.2)
+                for row in table["rows"]:
+                    rows.append({"plant": plant, "dt": dt, "protocol": protocol, **row})
     result = {"protocol": "waypoint and timed, circle", "budget_per_waypoint_s": 3.2,
-              "rows": rows}
+              "plants": list(plants), "rows": rows,
+              "notes": ["Each policy runs unchanged at every dt (it was trained at one dt, in "
+                        "the fine plant); in the paper plant it is a sim-to-sim transfer.",
+                        TUNED_NOTE]}
     (out / "dt_sweep.json").write_text(json.dumps(result, indent=2) + "\n")
-    _plot_sweep(out / "dt_sweep.png", rows, controllers)
+    _plot_sweep(out / "dt_sweep.png", rows, controllers, plants)
     return result
 
 
-def _plot_sweep(path: Path, rows: list[dict], controllers: list[str]) -> None:
+def _plot_sweep(path: Path, rows: list[dict], controllers: list[str],
+                plants: tuple[str, ...]) -> None:
+    """One row of subplots per plant: waypoint protocol left, timed tracking right."""
     plt = pyplot()
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
-    for ax, protocol in zip(axes, ("waypoint", "timed"), strict=True):
-        for name in controllers:
-            pts = sorted((r["dt"], r["rms_m"]) for r in rows
-                         if r["controller"] == name and r["protocol"] == protocol)
-            ax.plot([p[0] for p in pts], [p[1] * 1000 for p in pts], "o-", label=name)
-        ax.axhline(20, color="grey", lw=0.8, ls="--")
-        ax.set_xlabel("control period dt (s)")
-        ax.set_ylabel("RMS error (mm)")
-        ax.set_yscale("log")
-        ax.set_title(f"circle, {protocol} protocol (3.2 s per waypoint)"
-                     if protocol == "waypoint" else "circle, timed tracking")
-        ax.grid(True, which="both", alpha=0.4)
-        ax.legend(fontsize=8)
+    fig, axes = plt.subplots(len(plants), 2, figsize=(10, 4 * len(plants)), squeeze=False)
+    for plant, line in zip(plants, axes, strict=True):
+        for ax, protocol in zip(line, ("waypoint", "timed"), strict=True):
+            for name in controllers:
+                pts = sorted((r["dt"], r["rms_m"]) for r in rows
+                             if r["controller"] == name and r["protocol"] == protocol
+                             and r["plant"] == plant)
+                ax.plot([p[0] for p in pts], [p[1] * 1000 for p in pts], "o-", label=name)
+            ax.axhline(20, color="grey", lw=0.8, ls="--")
+            ax.set_xlabel("control period dt (s)")
+            ax.set_ylabel("RMS error (mm)")
+            ax.set_yscale("log")
+            ax.set_title(f"{plant} plant: circle, "
+                         + ("waypoint protocol (3.2 s per waypoint)" if protocol == "waypoint"
+                            else "timed tracking"))
+            ax.grid(True, which="both", alpha=0.4)
+            ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
 
 
-def robustness(out: Path, controllers: list[str], mode: str) -> dict:
+def robustness(out: Path, controllers: list[str], mode: str,
+               plants: tuple[str, ...] = BOTH_PLANTS,
+               trajectories: tuple[str, ...] = PAPER_TRAJECTORIES,
+               conditions: dict[str, Realism] | None = None) -> dict:
+    """Table 1 (waypoint protocol, dt = 0.1 s) under each of ``conditions`` (default
+    :data:`CONDITIONS`) in each of ``plants`` (rows carry ``plant``; ``mode`` is not used)."""
     robot = load_robot()
     rows = []
-    for label, realism in CONDITIONS.items():
-        table, _ = evaluate(controllers, list(PAPER_TRAJECTORIES), "waypoint", 0.1, mode, robot,
-                             realism=realism)
-        rows += [{"condition": label, **row} for row in table["rows"]]
-    result = {"protocol": "waypoint", "dt": 0.1, "rows": rows}
+    for plant in plants:
+        for label, realism in (conditions or CONDITIONS).items():
+            table, _ = evaluate(controllers, list(trajectories), "waypoint", 0.1, plant, robot,
+                                realism=realism)
+            rows += [{"plant": plant, "condition": label, **row} for row in table["rows"]]
+    result = {"protocol": "waypoint", "dt": 0.1, "plants": list(plants), "rows": rows}
     write_table(out / "robustness", result,
-                [("condition", "condition"), ("controller", "controller"),
+                [("plant", "plant"), ("condition", "condition"), ("controller", "controller"),
                  ("trajectory", "trajectory"), ("rms_m", "RMS (m)"), ("max_m", "max (m)"),
                  ("reached", "reached")],
-                "Robustness: waypoint protocol, dt = 0.1 s, under model errors")
+                f"Robustness: waypoint protocol, dt = 0.1 s, under model errors "
+                f"(plants: {', '.join(plants)})",
+                ["Each policy as trained (in the fine plant); in the paper plant it is a "
+                 "sim-to-sim transfer.", TUNED_NOTE])
     return result
 
 
@@ -244,17 +279,89 @@ def _authors_order_rows(label: str, controller: Controller, robot: RobotDescript
             for name, res in results.items()]
 
 
+# Rows of our tuned controllers on gains re-tuned for the paper plant: label -> controller kind.
+# Their tables: config/<kind>_gains_paper.yaml (:func:`paper_gains_file`).
+RETUNED = {"pid_retuned": "pid", "model_based_retuned": "model_based"}
+PAPER_PLANTS = ("paper", "paper_exact")  # a table tuned in either is tuned for this plant
+OBJECTIVE_WORDS = {"both": "waypoint protocol and timed tracking",
+                   "waypoint": "waypoint protocol only"}
+
+
+def paper_gains_file(kind: str) -> Path:
+    """The tuned table of ``kind`` (pid, model_based) re-tuned for the paper plant:
+    ``config/<kind>_gains_paper.yaml``."""
+    from cdpr_ros.control.gains import default_gains_file
+
+    return default_gains_file(kind).with_name(f"{kind}_gains_paper.yaml")
+
+
+def _gains_source(path: Path) -> dict[str, Any]:
+    """What a (valid) tuned table says of itself: its file (``config/...`` for the package's),
+    the plant it was tuned in, the tuner's objective (absent: both protocols) and its
+    periods."""
+    import yaml
+
+    from cdpr_ros.paths import config_dir
+
+    data = yaml.safe_load(path.read_text())
+    try:
+        shown = f"config/{path.resolve().relative_to(config_dir().resolve()).as_posix()}"
+    except ValueError:
+        shown = str(path)
+    return {"file": shown, "tuned_in": data.get("mode"),
+            "objective": data.get("objective", "both"),
+            "periods_s": sorted(float(dt) for dt in data["gains"])}
+
+
+def table_1_controller(name: str, robot: RobotDescription, gains: Path | None = None,
+                       retuned_gains: dict[str, Path] | None = None,
+                       ) -> tuple[Controller, dict[str, Any] | None]:
+    """One of ours for :func:`paper_exact_table` (dt = 0.1 s) and, for a tuned controller,
+    the source of its gains (None for a policy). ``pid`` and ``model_based`` read their
+    package tables, as every command and node does (``gains``: another PID table);
+    ``pid_retuned`` and ``model_based_retuned`` read the kind's table re-tuned for the paper
+    plant (``retuned_gains[kind]``, default :func:`paper_gains_file`), which must hold
+    dt = 0.1 s and say it was tuned in that plant."""
+    from cdpr_ros.control.gains import default_gains_file
+
+    kind = RETUNED.get(name)
+    if kind is None:
+        controller = make_controller(name, robot, 0.1, gains)
+        if name not in RETUNED.values():
+            return controller, None
+        return controller, _gains_source(gains if gains and name == "pid"
+                                         else default_gains_file(name))
+    path = Path((retuned_gains or {}).get(kind) or paper_gains_file(kind))
+    controller = make_controller(kind, robot, 0.1, {kind: path})  # validates the file
+    source = _gains_source(path)
+    if source["tuned_in"] not in PAPER_PLANTS:
+        raise ValueError(f"{path}: tuned in the {source['tuned_in']} plant, but {name} is "
+                         f"re-tuned for the paper plant (`cdpr-eval tune --controller {kind} "
+                         f"--mode paper --dt 0.1 --out {path}`)")
+    if not any(abs(dt - 0.1) < 1e-9 for dt in source["periods_s"]):
+        raise ValueError(f"{path}: no gains for dt = 0.1 s (it holds {source['periods_s']})")
+    return controller, source
+
+
 def paper_exact_table(out: Path, authors_dir: Path, controllers: list[str],
-                      gains: Path | None = None) -> dict:
+                      gains: Path | None = None,
+                      retuned_gains: dict[str, Path] | None = None) -> dict:
     """Table 1 in the ``paper_exact`` plant, waypoint protocol in the authors' order (hover
     test, circle, spiral 1, spiral 2 on one plant): the authors' models found in
     ``authors_dir`` (:data:`AUTHORS_MODELS`; a zip or its unzipped folder) with their point
     counts, beside the RMS their notebook printed and the paper's; then each of
-    ``controllers`` (names, as ``cdpr-eval table`` takes them) with spirals of 60 and of 120
-    points per segment. Writes ``<out>/paper_exact_table.{json,md}``."""
+    ``controllers`` (names, as ``cdpr-eval table`` takes them, or a :data:`RETUNED` label:
+    :func:`table_1_controller`) with spirals of 60 and of 120 points per segment. Writes
+    ``<out>/paper_exact_table.{json,md}``; the table's ``gains`` says where each tuned
+    controller's gains came from (checked before any run)."""
     if not authors_dir.is_dir():
         raise FileNotFoundError(f"authors' models folder not found: {authors_dir}")
     robot = load_robot()
+    sources: dict[str, dict[str, Any]] = {}  # the tuned rows' gains, checked before any run
+    for name in controllers:
+        source = table_1_controller(name, robot, gains, retuned_gains)[1]
+        if source is not None:
+            sources[name] = source
     rows: list[dict[str, Any]] = []
     models: dict[str, dict[str, Any]] = {}
     for label, model in AUTHORS_MODELS.items():
@@ -279,7 +386,7 @@ def paper_exact_table(out: Path, authors_dir: Path, controllers: list[str],
     config = TaskConfig(dt=0.1, mode="paper_exact")
     for name in controllers:
         for i, points in enumerate(PAPER_SPIRAL_POINTS):
-            ours = make_controller(name, robot, 0.1, gains)
+            ours = table_1_controller(name, robot, gains, retuned_gains)[0]
             session = _authors_order_rows(name, ours, robot, config, points)
             rows += session if i == 0 else session[1:]  # the circle run is the same each time
     notes = [
@@ -297,16 +404,20 @@ def paper_exact_table(out: Path, authors_dir: Path, controllers: list[str],
         "Authors' models not found in the folder are left out (see models); the paper's PID "
         "row came from another set-up and is not reproduced here.",
     ]
-    for kind in ("pid", "model_based"):
-        if kind in controllers:
-            notes.append(f"{kind}: the gains of {gains or f'config/{kind}_gains.yaml'} at "
-                         "dt = 0.1 s (the file's mode says which plant they were tuned in).")
+    for name, source in sources.items():
+        retuned = "re-tuned for this plant: " if name in RETUNED else ""
+        notes.append(f"{name}: the gains of {source['file']} at dt = 0.1 s ({retuned}tuned "
+                     f"in the {source['tuned_in']} plant on the tuning set of "
+                     f"cdpr_ros/evaluation/tuning.py, objective: "
+                     f"{OBJECTIVE_WORDS.get(source['objective'], source['objective'])}).")
     command = ("cdpr-eval paper-table --authors-models <folder>"
                + (f" --controllers {' '.join(controllers)}" if controllers else "")
-               + (f" --gains {gains}" if gains else ""))
+               + (f" --gains {gains}" if gains else "")
+               + (" --retuned-gains " + " ".join(f"{k}={v}" for k, v in retuned_gains.items())
+                  if retuned_gains else ""))
     table = {"command": command, "protocol": "waypoint, authors' order",
              "plant": "paper_exact", "dt": 0.1, "steps_per_waypoint": 32, "models": models,
-             "rows": rows, "notes": notes}
+             "gains": sources, "rows": rows, "notes": notes}
     write_table(out / "paper_exact_table", table,
                 [("controller", "controller"), ("trajectory", "trajectory"),
                  ("spiral_points", "spiral points"), ("rms_m", "RMS (mm)"),

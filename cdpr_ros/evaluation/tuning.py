@@ -2,7 +2,9 @@
 
 One optimizer for every tunable controller kind (:data:`TUNABLE`): Nelder-Mead over the kind's
 coordinates (the PID: log Kp, Ki, Kd; the model-based controller: the double pole of its PD
-and log Ki), minimising :func:`tuning_cost` from the kind's start for ``dt``.
+and log Ki), minimising :func:`tuning_cost` from the kind's start for ``dt``. The cost is that
+of an objective (:data:`OBJECTIVES`): by default both protocols (the package's tables), or the
+waypoint protocol only (for tables that score only it, as Table 1 does).
 """
 
 from __future__ import annotations
@@ -29,6 +31,9 @@ TUNING_CENTRE = (0.15, -0.1, 1.6)
 TUNING_RADIUS = 0.35
 HOPS = np.array([[0.0, 0.0, 1.2], [0.6, 0.4, 1.0], [-0.5, 0.6, 1.8], [-0.4, -0.7, 0.8],
                  [0.3, -0.2, 2.2], [0.0, 0.0, 1.2]])
+# What the tuning cost sums: "both" (default): the waypoint protocol on the ring and the hops and
+# timed tracking of the circle; "waypoint": the waypoint protocol's two terms only.
+OBJECTIVES = ("both", "waypoint")
 
 
 def _pid_start(robot: RobotDescription, dt: float) -> PIDGains:
@@ -113,9 +118,12 @@ def _kind_of(gains: Any) -> Tunable:
 
 
 def tuning_cost(robot: RobotDescription, gains: Any, dt: float, mode: str = "fine",
-                budget_s: float = 3.2) -> float:
-    """Sum of waypoint-protocol and timed RMS (m) on the tuning set, for the controller that
-    ``gains`` (PIDGains, ModelBasedGains) belong to."""
+                budget_s: float = 3.2, objective: str = "both") -> float:
+    """Sum of RMS (m) on the tuning set, for the controller that ``gains`` (PIDGains,
+    ModelBasedGains) belong to: the waypoint protocol on the ring and on the hops, plus (with
+    ``objective`` "both") timed tracking of the ring's circle."""
+    if objective not in OBJECTIVES:
+        raise ValueError(f"tuning objective must be one of {OBJECTIVES}, got {objective!r}")
     build = _kind_of(gains).build
     steps = max(1, int(round(budget_s / dt)))
     config = TaskConfig(dt=dt, mode=mode, max_steps=steps)
@@ -123,6 +131,8 @@ def tuning_cost(robot: RobotDescription, gains: Any, dt: float, mode: str = "fin
     cost = 0.0
     for pts in (ring, HOPS):
         cost += run_waypoints(build(robot, gains), robot, pts, config).rms
+    if objective == "waypoint":
+        return float(cost)
     timed = make_timed("circle", period=8.0, centre=TUNING_CENTRE, radius=TUNING_RADIUS)
     cost += run_timed(build(robot, gains), robot, timed, dt, mode).rms
     return float(cost)
@@ -130,10 +140,16 @@ def tuning_cost(robot: RobotDescription, gains: Any, dt: float, mode: str = "fin
 
 def tune(kind: str, robot: RobotDescription, dt: float, mode: str = "fine",
          start: Any = None, max_evals: int = 80,
-         budget_s: float = 3.2) -> tuple[Any, float]:
+         budget_s: float = 3.2, objective: str = "both",
+         restarts: int = 0) -> tuple[Any, float]:
     """Nelder-Mead over the kind's coordinates from ``start`` (default: the kind's start for
-    ``dt``); returns the best gains and their tuning cost. Fields the coordinates do not
-    cover keep the start's values; the tuned ones are rounded as the gains file stores them."""
+    ``dt``) on the ``objective``'s :func:`tuning_cost`, then up to ``restarts`` more runs of
+    ``max_evals`` each from the best point, while a run lowers the cost by more than 1 um (a
+    simplex collapses early on the waypoint protocol's non-smooth cost); returns the best
+    gains and their tuning cost. Fields the coordinates do not cover keep the start's values;
+    the tuned ones are rounded as the gains file stores them."""
+    if objective not in OBJECTIVES:
+        raise ValueError(f"tuning objective must be one of {OBJECTIVES}, got {objective!r}")
     spec = tunable(kind)
     base: Any = spec.start(robot, dt) if start is None else start
     gains_type: Any = spec.gains_type
@@ -142,16 +158,23 @@ def tune(kind: str, robot: RobotDescription, dt: float, mode: str = "fine",
                          f"{type(base).__name__}")
 
     def cost(x: np.ndarray) -> float:
-        value = tuning_cost(robot, spec.decode(base, x, dt), dt, mode, budget_s)
+        value = tuning_cost(robot, spec.decode(base, x, dt), dt, mode, budget_s, objective)
         return value if np.isfinite(value) else 1e3
 
-    x0 = spec.encode(base, dt)
-    dim = len(x0)
-    res = minimize(cost, x0, method="Nelder-Mead",
-                   options={"maxfev": max_evals, "xatol": 0.02, "fatol": 1e-5,
-                            "initial_simplex": x0 + np.vstack([np.zeros(dim),
-                                                               0.7 * np.eye(dim)])})
-    return spec.decode(base, res.x, dt), float(res.fun)
+    x = spec.encode(base, dt)
+    dim = len(x)
+    best = np.inf
+    for _ in range(1 + max(0, restarts)):
+        res = minimize(cost, x, method="Nelder-Mead",
+                       options={"maxfev": max_evals, "xatol": 0.02, "fatol": 1e-5,
+                                "initial_simplex": x + np.vstack([np.zeros(dim),
+                                                                  0.7 * np.eye(dim)])})
+        gained = best - float(res.fun)
+        if gained > 0:
+            x, best = res.x, float(res.fun)
+        if gained <= 1e-6:
+            break
+    return spec.decode(base, x, dt), best
 
 
 def tune_pid(robot: RobotDescription, dt: float, mode: str = "fine",
