@@ -164,3 +164,70 @@ def test_table_1_in_the_paper_plant_retuned_rows_and_bold():
             assert cell.startswith("**") == expected, (name, column, cell)
             bold += expected
     assert bold >= 10
+
+
+# ------------------------------------------------------------------------ prose numbers
+NUMBER = r"\d+(?:\.\d+)?"
+GROUP = re.compile(rf"(?<![\w.=≤≥<>~+−-])((?:{NUMBER})(?:\s*(?:–|/|,|and|against|or)\s*"
+                   rf"{NUMBER})*)\s*(mm|m)\b(?!/s|\s*sensor|\s*of\s*(?:sensor|latency))")
+NOT_RESULTS = {  # stated lengths that are not measurements, by the words around them
+    "at most 17.3 mm": "a reached waypoint's largest error, sqrt(3) x 1 cm: arithmetic",
+    "0.5 mm per metric": "the reproduction check's tolerance, a setting",
+}
+BOUND_MARKS = ("≤", "≥", "<", ">", "~")  # a target or a bound, not a result
+
+
+def values_in(data: object, out: set[float]) -> set[float]:
+    """Every float stored under a key ending in ``_m`` (metres) anywhere in ``data``."""
+    if isinstance(data, dict):
+        for key, value in data.items():
+            if isinstance(value, float | int) and not isinstance(value, bool) and \
+                    str(key).endswith("_m"):
+                out.add(float(value))
+            else:
+                values_in(value, out)
+    elif isinstance(data, list):
+        for item in data:
+            values_in(item, out)
+    return out
+
+
+def results_paragraphs() -> list[tuple[str, list[str]]]:
+    """The Results section's prose paragraphs (tables left out) with the results files each
+    cites (or, citing none, the last one cited before it)."""
+    section = README[README.index("## Results"):README.index("## Recording and replaying")]
+    cited: list[str] = []
+    found = []
+    for paragraph in section.split("\n\n"):
+        if paragraph.lstrip().startswith(("|", "!", "#")):
+            continue
+        names = re.findall(r"results/([a-z_]+)\.", paragraph)
+        if names:
+            cited = [n for n in names if (REPO / "results" / f"{n}.json").is_file()]
+        found.append((" ".join(paragraph.split()), list(cited)))
+    return found
+
+
+def test_every_number_in_the_results_prose_is_in_the_files_it_cites():
+    """Each length the Results prose states (``X mm``, ``X–Y mm``, ``X / Y / Z mm``,
+    ``X against Y mm``, in m too) is a value of a results JSON that paragraph cites, rounded as
+    printed: prose cannot drift from the files either."""
+    checked, wrong = 0, []
+    for paragraph, cited in results_paragraphs():
+        text = re.sub(r"`[^`]*`", "``", paragraph)  # code spans: names and commands
+        values = set()
+        for name in cited:
+            values_in(json.loads((REPO / "results" / f"{name}.json").read_text()), values)
+        for match in GROUP.finditer(text):
+            around = text[max(0, match.start() - 12):match.end() + 12]
+            if text[:match.start()].rstrip().endswith(BOUND_MARKS) or any(
+                    phrase in around for phrase in NOT_RESULTS):
+                continue
+            scale = 1000.0 if match.group(2) == "mm" else 1.0
+            for number in re.findall(NUMBER, match.group(1)):
+                checked += 1
+                if not any(printed(v * scale / 1000.0, number) == number for v in values):
+                    wrong.append(f"{number} {match.group(2)} (cites {cited}): "
+                                 f"...{text[max(0, match.start() - 60):match.end() + 10]}...")
+    assert not wrong, "\n".join(wrong)
+    assert checked >= 100
