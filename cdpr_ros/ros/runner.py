@@ -86,6 +86,7 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
     guard = ShutdownGuard(os.path.basename(argv[0]) if argv else "node")
     guard.watch(rclpy.get_default_context())
     node = None
+    spinning = False
     try:
         node = factory()
         guard.name = node.get_name()
@@ -94,6 +95,7 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
         executor.add_node(node)
         # spin_once in a loop rather than spin(): the EventsExecutor's spin() never returns to
         # Python, so Ctrl-C / SIGTERM would go unnoticed (measured here).
+        spinning = True
         while rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
@@ -102,6 +104,13 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
         print(f"[{guard.name}] error: {parameter_error(exc, argv, guard.name)}", file=sys.stderr)
         return 1
     except (ValueError, FileNotFoundError, RuntimeError, NameValidationException) as exc:
+        if spinning and not rclpy.ok():
+            # Raised by the executor once the context was shut down (Ctrl-C / SIGTERM): the
+            # EventsExecutor can still hand a callback an entity being torn down (seen at a
+            # 500 Hz sim's stop: "Unable to convert call argument '0' to Python object").
+            # The node was told to stop and stopped; say so and exit 0.
+            print(f"[{guard.name}] note: {exc} (raised while shutting down)", file=sys.stderr)
+            return 0
         # Bad parameters or files at start-up: one clear line, no traceback spew.
         print(f"[{guard.name}] error: {exc}", file=sys.stderr)
         return 1
