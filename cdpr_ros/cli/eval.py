@@ -42,7 +42,7 @@ RESULTS_HELP = {"paper": "Table 1 (waypoint protocol) beside the paper's numbers
                 "metrics": "write each shipped policy's metrics and thresholds into the "
                            "manifest",
                 "all": f"all of the above ({', '.join(EXPERIMENTS)}), then physical-limit, "
-                       f"and paper-table if ${AUTHORS_MODELS_ENV} is set"}
+                       f"robust-targets, and paper-table if ${AUTHORS_MODELS_ENV} is set"}
 MODE_HELP = ("plant of paper, tracking and metrics (and of physical-limit under all); sweep and "
              "robustness always run both plants, fine and paper (default fine)")
 PHYSICAL_LIMIT_CONTROLLERS = ["pid", "model_based", "trpo_track", "ppo_track"]
@@ -128,6 +128,11 @@ def _cmd_results(args: argparse.Namespace) -> int:
         limit = args.controllers or PHYSICAL_LIMIT_CONTROLLERS
         print(f"== physical-limit: {', '.join(limit)}", flush=True)
         physical_limit_table(out, limit, args.mode)
+        from cdpr_ros.evaluation.robust_targets import DEFAULT_CONTROLLERS, robust_targets_table
+
+        robust = args.controllers or DEFAULT_CONTROLLERS
+        print(f"== robust-targets: {', '.join(robust)}", flush=True)
+        robust_targets_table(out, robust, args.mode)
         print(plan, flush=True)
         if authors is not None:
             paper_exact_table(out, authors, args.controllers or PAPER_EXACT_CONTROLLERS)
@@ -143,6 +148,15 @@ def _cmd_physical_limit(args: argparse.Namespace) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     physical_limit_table(args.out, args.controllers, args.mode)
     print((args.out / "physical_limit.md").read_text())
+    return 0
+
+
+def _cmd_robust_targets(args: argparse.Namespace) -> int:
+    from cdpr_ros.evaluation.robust_targets import robust_targets_table
+
+    args.out.mkdir(parents=True, exist_ok=True)
+    robust_targets_table(args.out, args.controllers, args.mode)
+    print((args.out / "robust_targets.md").read_text())
     return 0
 
 
@@ -257,6 +271,16 @@ def build_parser() -> argparse.ArgumentParser:
     limit.add_argument("--mode", default="fine", choices=["fine", "paper"])
     limit.add_argument("--out", type=Path, default=Path("results"))
     limit.set_defaults(func=_cmd_physical_limit)
+
+    robust = sub.add_parser("robust-targets", help="issue #14's targets: timed tracking under "
+                            "latency, mass error, other dt, the paper plant and noise "
+                            "(results/robust_targets.*)")
+    robust.add_argument("--controllers", nargs="+",
+                        default=["pid", "model_based", "ppo_track", "trpo_track"])
+    robust.add_argument("--mode", default="fine", choices=["fine", "paper"],
+                        help="plant of every condition but the paper-plant one")
+    robust.add_argument("--out", type=Path, default=Path("results"))
+    robust.set_defaults(func=_cmd_robust_targets)
 
     paper = sub.add_parser("paper-table", help="Table 1 in the paper-exact plant: the authors' "
                            "models (a folder you give) and ours, in the authors' order")

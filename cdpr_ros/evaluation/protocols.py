@@ -209,11 +209,23 @@ def run_timed(
     physics_dt: float = 1e-3,
     realism: Realism | None = None,
     seed: int | None = 0,
+    max_latency: float = 0.0,
 ) -> TimedResult:
-    """Track ``trajectory`` in time for ``budget_s`` seconds (default: duration + settle)."""
+    """Track ``trajectory`` in time for ``budget_s`` seconds (default: duration + settle).
+
+    ``max_latency`` (s, below ``dt``): each command takes effect a random ``U(0, max_latency)``
+    after the state it was computed from (the plant holds the previous tensions until then,
+    as the training task's latency does), drawn from a generator seeded with ``seed``.
+    """
+    if not 0.0 <= max_latency < dt:
+        raise ValueError(f"max_latency must be in [0, dt = {dt:g} s), got {max_latency}")
+    if max_latency > 0.0 and (mode != "fine" or (realism is not None and realism.delay_steps)):
+        raise ValueError("max_latency is for the fine plant without delay_steps (the held "
+                         "part of a period is a step of its own)")
     budget = trajectory.duration + settle_s if budget_s is None else budget_s
     n_steps = int(round(budget / dt))
     plant = Plant(robot, 1, mode, physics_dt, realism, seed=seed)
+    latencies = np.random.default_rng(seed).uniform(0.0, max_latency, n_steps)
     start = trajectory.sample(0.0)
     plant.reset(start.position[None], start.velocity[None])
     controller.reset()
@@ -230,6 +242,9 @@ def run_timed(
         p, v = plant.observe()
         cmd = controller.compute(State(p[0], v[0]),
                                  Setpoint(ref.position, ref.velocity, ref.acceleration), dt)
-        plant.step(np.asarray(cmd)[None], dt)
+        held = float(latencies[k]) if max_latency > 0.0 else 0.0
+        if held > 0.0:
+            plant.step(plant.applied.copy(), held)
+        plant.step(np.asarray(cmd)[None], dt - held)
         saturated[k] = _at_limit(robot, plant.applied[0])
     return TimedResult(times, positions, refs, dt, trajectory.duration, tolerance, saturated)

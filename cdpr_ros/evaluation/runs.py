@@ -52,7 +52,8 @@ def evaluate(controllers: list[str], trajectories: list[str], protocol: str, dt:
              mode: str, robot: RobotDescription, gains: GainsFiles = None,
              points: int | None = None, budget_s: float | None = None,
              periods: dict[str, float] | None = None,
-             realism: Realism | None = None) -> tuple[dict, list[dict]]:
+             realism: Realism | None = None,
+             max_latency: float = 0.0) -> tuple[dict, list[dict]]:
     """Run every controller on every trajectory; returns the table and the raw runs.
 
     ``budget_s`` is the waypoint protocol's time per waypoint in seconds (default 32 steps),
@@ -75,7 +76,8 @@ def evaluate(controllers: list[str], trajectories: list[str], protocol: str, dt:
             else:
                 period = (periods or DEFAULT_PERIODS)[traj]
                 timed = make_timed(traj, period=period)
-                tres = run_timed(ctrl, robot, timed, dt, mode, realism=realism)
+                tres = run_timed(ctrl, robot, timed, dt, mode, realism=realism,
+                                 max_latency=max_latency)
                 row = {"controller": name, "trajectory": traj, "period_s": period,
                        **tres.summary()}
                 runs.append({"label": name, "trajectory": traj, "reference": tres.references,
