@@ -143,7 +143,7 @@ def test_pruned_trial_stops_training_at_its_report(tmp_path):
 @pytest.mark.parametrize("algo", ALGORITHMS)
 def test_sampled_values_reach_the_model(tmp_path, algo):
     from cdpr_ros.rl.env import CDPRVecEnv
-    from cdpr_ros.rl.training import _task_config
+    from cdpr_ros.rl.training import task_config
 
     assert algo in SEARCH_SPACES
     base = TrainSpec.from_yaml(config_dir() / "train" / f"{BASE[algo]}.yaml")
@@ -158,7 +158,7 @@ def test_sampled_values_reach_the_model(tmp_path, algo):
         path = tmp_path / "trial.yaml"
         path.write_text(yaml.safe_dump(spec_to_dict(spec)))
         spec = TrainSpec.from_yaml(path)  # what cdpr-train reads
-        model = make_model(spec, CDPRVecEnv(4, load_robot(), _task_config(spec), seed=0),
+        model = make_model(spec, CDPRVecEnv(4, load_robot(), task_config(spec), seed=0),
                            spec.lr0)
         assert model.lr_schedule(0.5) == pytest.approx(cosine_warmup(p["lr0"])(0.5))
         assert model.gamma == p["gamma"]

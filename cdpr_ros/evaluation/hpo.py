@@ -38,11 +38,11 @@ from cdpr_ros.model.robot import RobotDescription, load_robot
 from cdpr_ros.reference.trajectories import DEFAULT_PERIODS, make_timed
 from cdpr_ros.rl.training import (
     TrainSpec,
-    _make_env,
-    _task_config,
-    _tolerance_callback,
-    _wall_time_callback,
+    make_env,
     make_model,
+    task_config,
+    tolerance_callback,
+    wall_time_callback,
 )
 
 OBJECTIVE = "timed_circle_rms_m"
@@ -163,7 +163,7 @@ def spec_to_dict(spec: TrainSpec) -> dict[str, Any]:
 
 def timed_circle_rms(model: BaseAlgorithm, spec: TrainSpec, robot: RobotDescription) -> float:
     """:data:`OBJECTIVE` of ``model``, run as ``cdpr-eval`` runs a shipped policy."""
-    config = _task_config(spec)
+    config = task_config(spec)
     controller = PolicyController(robot, FastPolicy(model), config, name=spec.name)
     return run_timed(controller, robot, make_timed("circle"), config.dt, "fine").rms
 
@@ -219,13 +219,13 @@ def make_objective(base: TrainSpec, timesteps: int, evaluations: int, log_dir: P
         def score(model: BaseAlgorithm) -> float:
             return timed_circle_rms(model, spec, robot)
 
-        env = _make_env(spec, robot, _task_config(spec), spec.seed, trial_dir / "monitor")
+        env = make_env(spec, robot, task_config(spec), spec.seed, trial_dir / "monitor")
         model = make_model(spec, env, spec.lr0)
         evaluate = TrialEvalCallback(trial, checks, score)
         t0 = time.monotonic()
         model.learn(timesteps, callback=CallbackList([
-            _wall_time_callback(spec.wall_time_limit_s),
-            _tolerance_callback(spec.tolerance_curriculum, timesteps), evaluate]))
+            wall_time_callback(spec.wall_time_limit_s),
+            tolerance_callback(spec.tolerance_curriculum, timesteps), evaluate]))
         trial.set_user_attr("steps", int(model.num_timesteps))
         trial.set_user_attr("wall_time_s", round(time.monotonic() - t0, 1))
         if evaluate.pruned:

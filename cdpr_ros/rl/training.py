@@ -98,7 +98,7 @@ def make_model(spec: TrainSpec, env: VecEnv, lr0: float, device: str = "cpu") ->
     )
 
 
-def _task_config(spec: TrainSpec, extra: dict[str, Any] | None = None) -> TaskConfig:
+def task_config(spec: TrainSpec, extra: dict[str, Any] | None = None) -> TaskConfig:
     options = dict(spec.env)
     if spec.algo == "ppo_discrete":
         options.setdefault("action_type", "discrete")
@@ -108,7 +108,7 @@ def _task_config(spec: TrainSpec, extra: dict[str, Any] | None = None) -> TaskCo
     return TaskConfig(**options)
 
 
-def _make_env(spec: TrainSpec, robot: RobotDescription, config: TaskConfig, seed: int,
+def make_env(spec: TrainSpec, robot: RobotDescription, config: TaskConfig, seed: int,
               monitor: Path) -> VecEnv:
     """The batched training env of ``spec`` (one rate, or ``train_dts``), monitored, with
     rewards multiplied by ``reward_scale`` above the monitor (which logs raw rewards)."""
@@ -136,7 +136,7 @@ def _make_env(spec: TrainSpec, robot: RobotDescription, config: TaskConfig, seed
     return ScaleReward(env)  # for off-policy critics: +10000 makes raw Q-values of order 1e4
 
 
-def _wall_time_callback(limit_s: float | None) -> BaseCallback:
+def wall_time_callback(limit_s: float | None) -> BaseCallback:
     from stable_baselines3.common.callbacks import BaseCallback
 
     class WallTime(BaseCallback):
@@ -149,7 +149,7 @@ def _wall_time_callback(limit_s: float | None) -> BaseCallback:
     return WallTime()
 
 
-def _tolerance_callback(curriculum: dict[str, float] | None, steps: int) -> BaseCallback:
+def tolerance_callback(curriculum: dict[str, float] | None, steps: int) -> BaseCallback:
     """Shrink the success tolerance geometrically from ``start`` to ``end`` (m) over the
     first ``fraction`` of the stage's steps, so the +10000 of a reached target is found early
     and then asked for at full precision. Driven by steps only, so a run is reproducible from
@@ -181,8 +181,8 @@ def _learn(model: BaseAlgorithm, steps: int, limit_s: float | None, progress: bo
 
     t0 = time.monotonic()
     start = model.num_timesteps
-    callbacks = CallbackList([_wall_time_callback(limit_s),
-                              _tolerance_callback(curriculum, steps)])
+    callbacks = CallbackList([wall_time_callback(limit_s),
+                              tolerance_callback(curriculum, steps)])
     model.learn(steps, callback=callbacks, progress_bar=progress, reset_num_timesteps=False)
     return model.num_timesteps - start, time.monotonic() - t0
 
@@ -238,8 +238,8 @@ def train(
     steps = spec.total_timesteps if total_timesteps is None else total_timesteps
     limit = spec.wall_time_limit_s if wall_time_limit_s is None else wall_time_limit_s
 
-    config = _task_config(spec)
-    env = _make_env(spec, robot, config, spec.seed, log_dir / "monitor_main")
+    config = task_config(spec)
+    env = make_env(spec, robot, config, spec.seed, log_dir / "monitor_main")
     model = make_model(spec, env, spec.lr0)
     done_steps, wall = _learn(model, steps, limit, progress, spec.tolerance_curriculum)
     stages = [{"stage": "main", "steps": done_steps, "wall_time_s": round(wall, 1),
@@ -248,8 +248,8 @@ def train(
 
     if finetune and spec.finetune and total_timesteps is None:
         ft = spec.finetune
-        config = _task_config(spec, ft.get("env"))
-        ft_env = _make_env(spec, robot, config, spec.seed + 1000, log_dir / "monitor_finetune")
+        config = task_config(spec, ft.get("env"))
+        ft_env = make_env(spec, robot, config, spec.seed + 1000, log_dir / "monitor_finetune")
         model.set_env(ft_env)
         model.learning_rate = cosine_warmup(float(ft.get("lr0", spec.lr0)))
         model._setup_lr_schedule()
@@ -269,7 +269,7 @@ def train(
         zip_path=zip_path,
         model=model,
         robot=robot,
-        config=_task_config(spec),
+        config=task_config(spec),
         seed=spec.seed,
         stages=stages,
         hyperparams={"n_envs": spec.n_envs, "lr0": spec.lr0, **spec.hyperparams,
