@@ -111,7 +111,7 @@ class ControllerNode(Node):
         self.state: EndEffectorState | None = None
         self.tracker = SetpointTracker()
         self.pairing = StampPairing()
-        self.trigger = TickTrigger(fresh_window(self.dt))
+        self.tick_trigger = TickTrigger(fresh_window(self.dt))
         self.pub = self.create_publisher(CableForces, self.values["output_topic"], COMMAND_QOS)
         self.state_sub = self.create_subscription(EndEffectorState, STATE_TOPIC, self._on_state,
                                                   STATE_QOS)
@@ -170,7 +170,7 @@ class ControllerNode(Node):
                 self.timer.timer_period_ns = int(round(1e9 / self.values["control_rate"]))
                 self.timer.reset()
             self.loop.set_period(self.dt)
-            self.trigger.fresh = fresh_window(self.dt)
+            self.tick_trigger.fresh = fresh_window(self.dt)
         if "controller_name" in changes:
             self.controller_name = str(self.values["controller_name"])
         self.apply_parameters(changes)
@@ -187,7 +187,7 @@ class ControllerNode(Node):
         self.tracker.observe(p)
         if self.lockstep:
             self._try_lockstep()
-        elif self.trigger.state(self._state_at):
+        elif self.tick_trigger.state(self._state_at):
             self._compute_and_publish()
 
     def _on_setpoint(self, msg: TrajectorySetpoint) -> None:
@@ -209,7 +209,7 @@ class ControllerNode(Node):
             self._compute_and_publish()
 
     def _on_timer(self) -> None:
-        if self.trigger.tick(time.monotonic()):
+        if self.tick_trigger.tick(time.monotonic()):
             self._compute_and_publish()
 
     # ---------------------------------------------------------------------- control
