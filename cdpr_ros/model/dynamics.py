@@ -37,7 +37,8 @@ PLANT_MODES: tuple[str, ...] = (*INTEGRATION_MODES, "paper_exact")
 
 
 def acceleration(
-    robot: RobotDescription, position: np.ndarray, tensions: np.ndarray, mass: float | None = None
+    robot: RobotDescription, position: np.ndarray, tensions: np.ndarray,
+    mass: float | np.ndarray | None = None
 ) -> np.ndarray:
     """``-J^T t / m + g`` with ``J`` at ``position`` (N, 3) for ``tensions`` (N, n)."""
     m = robot.mass if mass is None else mass
@@ -50,7 +51,7 @@ def step_paper(
     velocity: np.ndarray,
     tensions: np.ndarray,
     dt: float,
-    mass: float | None = None,
+    mass: float | np.ndarray | None = None,
     jacobian_at: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """One explicit-Euler step of the paper's env (velocity clipped per axis), the Jacobian
@@ -68,7 +69,7 @@ def step_fine(
     tensions: np.ndarray,
     dt: float,
     physics_dt: float = 1e-3,
-    mass: float | None = None,
+    mass: float | np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Integrate ``dt`` seconds with velocity-Verlet sub-steps no longer than ``physics_dt``."""
     n_sub = max(1, int(np.ceil(dt / physics_dt - 1e-9)))
@@ -159,10 +160,23 @@ class Plant:
         self.jacobian_position = np.full((n, 3), np.nan)
         self.applied = np.zeros((n, robot.n_cables))
         self._queue: list[np.ndarray] = []
+        # per-robot factor on the true mass (domain randomisation); None: 1 for every robot
+        self.mass_scale: np.ndarray | None = None
 
     @property
     def true_mass(self) -> float:
         return self.robot.mass * (1.0 + self.realism.mass_error)
+
+    def scale_mass(self, scale: np.ndarray, mask: np.ndarray | None = None) -> None:
+        """Multiply the true mass of every robot, or of those where ``mask`` is true, by
+        ``scale`` (one factor per robot set, > 0) from now on."""
+        if self.mass_scale is None:
+            self.mass_scale = np.ones((self.n, 1))
+        idx = slice(None) if mask is None else mask
+        factors = np.asarray(scale, dtype=np.float64).reshape(-1, 1)
+        if not np.all(factors > 0):
+            raise ValueError(f"mass scale factors must be > 0, got {factors.ravel()}")
+        self.mass_scale[idx] = factors
 
     def reset(self, position: np.ndarray, velocity: np.ndarray | None = None,
               mask: np.ndarray | None = None, keep_jacobian: bool = False) -> None:
@@ -208,7 +222,9 @@ class Plant:
         if real.actuation_noise:
             tensions = tensions + self.rng.normal(0.0, real.actuation_noise, tensions.shape)
         applied = self.clip(tensions)
-        mass = self.true_mass
+        mass: float | np.ndarray = self.true_mass
+        if self.mass_scale is not None:
+            mass = mass * self.mass_scale  # (n, 1): each robot's own
         if self.mode == "paper_exact":
             at = np.where(np.isnan(self.jacobian_position), self.position,
                           self.jacobian_position)

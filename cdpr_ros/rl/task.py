@@ -50,6 +50,9 @@ class TaskConfig:
     a policy trained at several rates. ``max_latency`` (training only, 0 in the paper) holds the
     previous command for a random ``U(0, max_latency)`` seconds of each period before the new
     one, as a real graph does (states arrive at their own rate, DDS takes its time).
+    ``mass_range`` ``r`` (training only, 0 in the paper) gives each episode's plant a true mass
+    of the model's times ``U(1 - r, 1 + r)``, drawn at its start (domain randomisation: the
+    controller keeps the model's mass).
 
     ``precision_bonus`` (0 in the paper) in [0, 1) scales the success reward by
     ``1 - precision_bonus * d / (sqrt(3) tolerance)``: a target entered at its centre earns the
@@ -78,6 +81,7 @@ class TaskConfig:
     track_max_speed: float = 0.6
     track_error_scale: float = 0.002
     max_latency: float = 0.0
+    mass_range: float = 0.0
     realism: Realism = field(default_factory=Realism)
 
     def __post_init__(self) -> None:
@@ -91,6 +95,8 @@ class TaskConfig:
             raise ValueError("track_max_speed must be >= 0 and track_error_scale > 0")
         if not 0.0 <= self.max_latency < self.dt:
             raise ValueError("max_latency must be in [0, dt)")
+        if not 0.0 <= self.mass_range < 0.9:
+            raise ValueError(f"mass_range must be in [0, 0.9), got {self.mass_range}")
         if not 0 < self.dt <= 2.0:
             raise ValueError(f"dt must be in (0, 2] s, got {self.dt}")
         if self.mode not in PLANT_MODES:
@@ -227,6 +233,9 @@ class CDPRTask:
             pos, vel, target = (_float32(pos), _float32(vel), _float32(target))
             self.stored32[idx] = True
         self.plant.reset(pos, vel, full_mask)
+        if self.config.mass_range:  # drawn after the episodes: without it the stream is as before
+            r = self.config.mass_range
+            self.plant.scale_mass(self.rng.uniform(1.0 - r, 1.0 + r, len(idx)), full_mask)
         self.target[idx] = target
         self.target_velocity[idx] = target_velocity
         self.steps[idx] = 0
