@@ -307,9 +307,8 @@ def run_soak(duration: float, *, env: dict[str, str] | None = None,
             wait_until(lambda: (s := latest_status(diags, SIM)) is not None
                        and counter(s[1], "commands") > RATE_HZ, 60,
                        "the sim applying the controller's commands", graph, poll=0.1)
-            with client.lock:
-                for pub in placeholders:
-                    client.node.destroy_publisher(pub)
+            for pub in placeholders:
+                client.destroy_publisher(pub)
             next_restart = time.monotonic() + restart_every
             log(f"warm-up {warmup:g} s")
             time.sleep(warmup)

@@ -273,3 +273,17 @@ def test_trajectory_publisher_start_stop_restart_services(graph, client):
     assert setpoints[-1][1].segment > first and setpoints[-1][1].index < 10  # from the start
     ok, reason = client.set_parameters("trajectory_publisher", {"trajectory": "zigzag"})[0]
     assert not ok and "unknown trajectory" in reason
+
+
+def test_the_client_destroys_a_publisher_between_two_spins(client):
+    """GraphClient.destroy_publisher runs on the spin thread; the thread spins on after it
+    (destroyed from another thread mid-wait, rclpy raised InvalidHandle there and ended it)."""
+    topic = "/cdpr/test_destroyed_publisher"
+    publishers = [client.publisher(CableForces, topic, QoSProfile(depth=1)) for _ in range(20)]
+    assert client.node.count_publishers(topic) == 20
+    for publisher in publishers:
+        client.destroy_publisher(publisher)
+    assert client.node.count_publishers(topic) == 0
+    assert client.thread.is_alive()
+    diags = client.collect(DiagnosticArray, "/diagnostics", QoSProfile(depth=10))
+    assert diags == [] and client.thread.is_alive()

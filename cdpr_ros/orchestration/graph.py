@@ -149,13 +149,33 @@ class GraphClient:
         self.executor.add_node(self.node)
         self.lock = threading.Lock()
         self._clients: dict[tuple[Any, str], Any] = {}
+        self._between_spins: list[Callable[[], None]] = []
         self._stop = False
         self.thread = threading.Thread(target=self._spin, daemon=True)
         self.thread.start()
 
     def _spin(self) -> None:
         while not self._stop and self.context.ok():
+            with self.lock:
+                actions, self._between_spins = self._between_spins, []
+            for action in actions:
+                action()
             self.executor.spin_once(timeout_sec=0.05)
+
+    def destroy_publisher(self, publisher: Any, timeout: float = 5.0) -> None:
+        """Destroy ``publisher`` on the spin thread, between two spins. Destroyed from another
+        thread while the executor waits on it, rclpy raises InvalidHandle in the spin thread
+        (seen in CI: it ended the thread, and no service answer came back after that)."""
+        done = threading.Event()
+
+        def destroy() -> None:
+            self.node.destroy_publisher(publisher)
+            done.set()
+
+        with self.lock:
+            self._between_spins.append(destroy)
+        if not done.wait(timeout):
+            raise TimeoutError(f"publisher not destroyed within {timeout} s (spin thread gone?)")
 
     def collect(self, msg_type: Any, topic: str, qos: Any,
                 stamp: bool = True) -> list[tuple[float, Any]]:
