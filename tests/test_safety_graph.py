@@ -90,8 +90,11 @@ def test_watchdog_floods_and_estop_with_a_real_controller(graph, client):
     commands = watch.collect(CableForces, "cdpr/cable_forces", DEEP)
     setpoints = client.collect(TrajectorySetpoint, "cdpr/setpoint", DEEP)
     diags = client.collect(DiagnosticArray, "/diagnostics", DEEP)
-    node(graph, "sim_node", params=SIM)
-    pid = node(graph, "pid_controller", params={"control_rate": 1 / PERIOD})
+    # the robot's side and its controller at thread_priority, as on the robot's PC (README,
+    # Real-time scheduling): the 5 kHz floods below come from another process on the same 2
+    # cores, and on the normal scheduler they starved the PID for > 0.25 s 1 to 2 times a run
+    node(graph, "sim_node", params=dict(SIM, thread_priority=50))
+    pid = node(graph, "pid_controller", params={"control_rate": 1 / PERIOD, "thread_priority": 45})
     node(graph, "trajectory_publisher", params={"trajectory": "circle", "running": False})
     wait_until(lambda: len(commands) > 10, 60, "the PID driving the sim", graph)
     assert client.set_parameters("trajectory_publisher", {"running": True}) == [(True, "")]
