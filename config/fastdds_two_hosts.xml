@@ -33,6 +33,17 @@
   <participant profile_name="cdpr_two_hosts" is_default_profile="true">
     <rtps>
       <builtin>
+        <!-- announcements: 20 at 0.1 s on start, then every 0.5 s (Fast DDS: 5, then every
+             3 s), so a node started just after another is found within a second, as in
+             config/fastdds_loopback.xml (a controller that has not found the trajectory
+             publisher yet holds still when a trajectory starts) -->
+        <discovery_config>
+          <leaseAnnouncement><sec>0</sec><nanosec>500000000</nanosec></leaseAnnouncement>
+          <initialAnnouncements>
+            <count>20</count>
+            <period><sec>0</sec><nanosec>100000000</nanosec></period>
+          </initialAnnouncements>
+        </discovery_config>
         <metatrafficUnicastLocatorList>
           <locator>
             <udpv4>
