@@ -29,9 +29,9 @@ def median_time(fn: Callable[[], object], number: int, repeat: int) -> float:
 
 
 def bench_policy(name: str, repeat: int) -> dict[str, Any]:
-    from cdpr_ros.control.policy import FastPolicy, config_from_entry, load_policy
     from cdpr_ros.model.robot import load_robot
-    from cdpr_ros.rl.tracking_task import make_task
+    from cdpr_ros.policy.controller import FastPolicy, config_from_entry, load_policy
+    from cdpr_ros.rl.tasks import make_task
 
     model, entry = load_policy(name)
     fast = FastPolicy(model)

@@ -12,7 +12,7 @@ from cdpr_ros.model.kinematics import static_tensions, statically_feasible
 from cdpr_ros.model.robot import load_robot
 from cdpr_ros.rl.env import ENV_ID, CDPREnv, CDPRVecEnv
 from cdpr_ros.rl.task import CDPRTask, TaskConfig
-from cdpr_ros.rl.tracking_task import make_task
+from cdpr_ros.rl.tasks import make_task
 
 ROBOT = load_robot()
 

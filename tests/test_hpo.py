@@ -13,7 +13,6 @@ import pytest
 import yaml
 
 from cdpr_ros.cli.train import main
-from cdpr_ros.control.policy import PolicyController
 from cdpr_ros.evaluation.hpo import (
     NET_ARCHS,
     OBJECTIVE,
@@ -27,6 +26,7 @@ from cdpr_ros.evaluation.hpo import (
 from cdpr_ros.evaluation.protocols import run_timed
 from cdpr_ros.model.robot import load_robot
 from cdpr_ros.paths import config_dir
+from cdpr_ros.policy.controller import PolicyController
 from cdpr_ros.reference.trajectories import make_timed
 from cdpr_ros.rl.algorithms import ALGORITHMS
 from cdpr_ros.rl.schedules import cosine_warmup

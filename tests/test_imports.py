@@ -71,10 +71,10 @@ def test_core_imports_without_ros():
     result = json.loads(run.stdout.splitlines()[-1])
     assert result["leaked"] == []
     imported = set(result["imported"])
-    for layer in ("model", "reference", "control", "rl", "evaluation", "bags", "estimation",
-                  "hardware"):
+    for layer in ("model", "reference", "control", "rl", "policy", "evaluation", "bags",
+                  "estimation", "hardware"):
         assert any(name.startswith(f"cdpr_ros.{layer}.") for name in imported), layer
-    assert {"cdpr_ros.paths", "cdpr_ros.rl.env", "cdpr_ros.control.policy"} <= imported
+    assert {"cdpr_ros.paths", "cdpr_ros.rl.env", "cdpr_ros.policy.controller"} <= imported
     assert not any(name.startswith(ROS_SIDE) for name in imported)
 
 

@@ -8,7 +8,7 @@ import pytest
 from cdpr_ros.model.dynamics import Plant, Realism
 from cdpr_ros.model.robot import load_robot
 from cdpr_ros.rl.task import TaskConfig
-from cdpr_ros.rl.tracking_task import make_task
+from cdpr_ros.rl.tasks import make_task
 
 ROBOT = load_robot()
 START = np.array([0.1, -0.2, 1.0])

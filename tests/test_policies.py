@@ -8,11 +8,11 @@ import shutil
 import numpy as np
 import pytest
 
-from cdpr_ros.control.policy import FastPolicy, PolicyController, config_from_entry, load_policy
 from cdpr_ros.model.robot import load_robot
 from cdpr_ros.paths import policies_dir
+from cdpr_ros.policy.controller import FastPolicy, PolicyController, config_from_entry, load_policy
 from cdpr_ros.rl.manifest import PolicyError, read_manifest, sha256_mismatch
-from cdpr_ros.rl.tracking_task import make_task
+from cdpr_ros.rl.tasks import make_task
 
 ROBOT = load_robot()
 SHIPPED = sorted(read_manifest()["policies"])
@@ -45,7 +45,8 @@ def test_manifest_entry_describes_the_zip(name):
     assert entry["dt"] == config.dt and entry["integration_mode"] in ("fine", "paper")
     assert entry["steps"] > 0 and entry["wall_time_s"] > 0
     assert entry["observation_space"]["shape"] == [config.obs_dim]
-    assert config.obs_dim == (12 if config.task == "track" else 9)
+    plain = 12 if config.task == "track" else 9
+    assert config.obs_dim == (21 if config.base == "model_based" else plain) + config.dt_obs
     controller = PolicyController.from_name(ROBOT, name)
     t = controller.compute(*_state_and_setpoint(), config.dt)
     assert t.shape == (4,) and np.all((t >= 0) & (t <= 15))

@@ -22,13 +22,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cdpr_ros.control.policy import FastPolicy, PolicyController, config_from_entry, load_policy
-from cdpr_ros.control.policy_export import export_policy
-from cdpr_ros.control.policy_file import load_policy_file
 from cdpr_ros.model.robot import load_robot
 from cdpr_ros.paths import policies_dir
+from cdpr_ros.policy.controller import FastPolicy, PolicyController, config_from_entry, load_policy
+from cdpr_ros.policy.export import export_policy
+from cdpr_ros.policy.file_format import load_policy_file
 from cdpr_ros.rl.manifest import PolicyError, read_manifest
-from cdpr_ros.rl.tracking_task import make_task
+from cdpr_ros.rl.tasks import make_task
 
 ROBOT = load_robot()
 SHIPPED = sorted(read_manifest()["policies"])
@@ -146,7 +146,7 @@ import numpy as np
 import rclpy
 from rclpy.parameter import Parameter
 from cdpr_ros.control.base import Setpoint, State
-from cdpr_ros.control.policy import PolicyController
+from cdpr_ros.policy.controller import PolicyController
 from cdpr_ros.model.robot import load_robot
 from cdpr_ros.nodes.policy_controller import PolicyControllerNode
 robot = load_robot()

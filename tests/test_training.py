@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from cdpr_ros.control.policy import PolicyController, load_policy
 from cdpr_ros.model.robot import load_robot
 from cdpr_ros.paths import config_dir
+from cdpr_ros.policy.controller import PolicyController, load_policy
 from cdpr_ros.rl.algorithms import ALGORITHMS, algorithm_class
 from cdpr_ros.rl.schedules import cosine_warmup
 from cdpr_ros.rl.training import TrainSpec, train

@@ -18,9 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
-from cdpr_ros.control.policy import load_policy
 from cdpr_ros.evaluation.experiments import measure_metrics
 from cdpr_ros.paths import config_dir
+from cdpr_ros.policy.controller import load_policy
 from cdpr_ros.rl.manifest import read_manifest
 from cdpr_ros.rl.training import TrainSpec, train
 

@@ -11,8 +11,8 @@ import shutil
 import sys
 from pathlib import Path
 
-from cdpr_ros.control.policy_export import export_policy
 from cdpr_ros.paths import policies_dir
+from cdpr_ros.policy.export import export_policy
 from cdpr_ros.rl.manifest import read_manifest, sha256_mismatch, write_manifest
 
 

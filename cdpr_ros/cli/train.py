@@ -30,7 +30,7 @@ def export_main(argv: list[str]) -> int:
     if not args.names and not args.all:
         parser.error("give policy names or --all")
 
-    from cdpr_ros.control.policy_export import export_all, export_policy
+    from cdpr_ros.policy.export import export_all, export_policy
     from cdpr_ros.rl.manifest import PolicyError
 
     try:
@@ -156,7 +156,7 @@ def main(argv: list[str] | None = None) -> int:
                   wall_time_limit_s=args.wall_time, finetune=not args.no_finetune,
                   progress=not args.no_progress, threads=args.threads)
     print(f"saved {out / entry['file']}: {entry['steps']} steps in {entry['wall_time_s']} s")
-    from cdpr_ros.control.policy_export import export_policy
+    from cdpr_ros.policy.export import export_policy
 
     export = export_policy(spec.name, out)
     print(f"exported {out / export['spec']} + {export['weights']} (what the nodes run)")

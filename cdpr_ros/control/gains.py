@@ -80,6 +80,16 @@ def load_table(gains_type: type[G], path: Path | None, dt: float) -> G:
         raise ValueError(f"{path}: gains for dt={best}: {exc}") from exc
 
 
+def read_table(gains_type: type[G], path: Path | None = None) -> dict[float, G]:
+    """Every entry of a tuned table (None: the package's table of ``gains_type``'s kind)."""
+    kind = kind_of(gains_type)
+    path = default_gains_file(kind) if path is None else Path(path)
+    table = _read(path).get("gains") if path.is_file() else None
+    if not table or not isinstance(table, dict):
+        raise ValueError(f"{path}: no 'gains' table")
+    return {float(dt): load_table(gains_type, path, float(dt)) for dt in table}
+
+
 def load_gains(path: Path | None, dt: float) -> PIDGains:
     """PID gains for ``dt`` from ``path`` (None: the package's ``config/pid_gains.yaml``)."""
     return load_table(PIDGains, path, dt)

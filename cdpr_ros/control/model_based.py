@@ -158,6 +158,7 @@ class ModelBasedController:
         self.limited = False  # the last feedback was bounded or its wrench projected
         self.last = None
         self._last_accel: np.ndarray | None = None
+        self.commanded_accel = np.zeros(3)
 
     def desired_acceleration(self, state: State, setpoint: Setpoint, dt: float) -> np.ndarray:
         """The acceleration the cables should give over the next period (m/s^2); updates the
@@ -184,11 +185,18 @@ class ModelBasedController:
             feedback = feedback * (g.max_accel / size)
         return a_ref + lookahead(g, dt) * jerk + feedback
 
-    def compute(self, state: State, setpoint: Setpoint, dt: float) -> np.ndarray:
+    def compute(self, state: State, setpoint: Setpoint, dt: float,
+                extra_accel: np.ndarray | None = None) -> np.ndarray:
+        """Tensions for the period; ``extra_accel`` (m/s^2, 3) is added to the loop's
+        acceleration before the wrench is distributed (a residual policy's correction).
+        :attr:`commanded_accel` keeps the acceleration the tensions were computed for."""
         if not (np.isfinite(dt) and dt > 0):
             raise ValueError(f"control period must be positive, got {dt}")
         robot = self.robot
         accel = self.desired_acceleration(state, setpoint, dt)
+        if extra_accel is not None:
+            accel = accel + np.asarray(extra_accel, dtype=np.float64)
+        self.commanded_accel = accel
         s = lookahead(self.gains, dt)
         ahead = (np.asarray(state.position, dtype=np.float64)
                  + s * np.asarray(state.velocity) + 0.5 * s * s * accel)

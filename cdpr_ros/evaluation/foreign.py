@@ -5,10 +5,10 @@ evaluates a zip that no policy manifest lists (the authors' published models, fo
 Its spaces are declared by the caller, not read from the zip, whose space objects are pickles
 of another gymnasium version. Loading unpickles the zip's algorithm data (SB3's format), so it
 is for a local file the user names on the command line, never for a node: the nodes load only
-the pickle-free export (:mod:`cdpr_ros.control.policy_file`). Only the policy's weights are
+the pickle-free export (:mod:`cdpr_ros.policy.file_format`). Only the policy's weights are
 read, so a zip without its optimizer state loads too, and so does the folder of an unzipped
 one (``data`` and ``policy.pth``); inference is the numpy actor
-(:class:`~cdpr_ros.control.policy.FastPolicy`), as for the shipped policies.
+(:class:`~cdpr_ros.policy.controller.FastPolicy`), as for the shipped policies.
 """
 
 from __future__ import annotations
@@ -23,9 +23,9 @@ from typing import Any, cast
 
 import numpy as np
 
-from cdpr_ros.control.policy import FastPolicy, PolicyController
 from cdpr_ros.model.dynamics import PLANT_MODES
 from cdpr_ros.model.robot import RobotDescription
+from cdpr_ros.policy.controller import FastPolicy, PolicyController
 from cdpr_ros.rl.algorithms import ALGORITHMS, algorithm_class
 from cdpr_ros.rl.manifest import PolicyError
 from cdpr_ros.rl.task import ActionType, CDPRTask, TaskConfig

@@ -32,9 +32,9 @@ from optuna.storages.journal import JournalFileBackend
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 
-from cdpr_ros.control.policy import FastPolicy, PolicyController
 from cdpr_ros.evaluation.protocols import run_timed
 from cdpr_ros.model.robot import RobotDescription, load_robot
+from cdpr_ros.policy.controller import FastPolicy, PolicyController
 from cdpr_ros.reference.trajectories import DEFAULT_PERIODS, make_timed
 from cdpr_ros.rl.training import (
     TrainSpec,

@@ -43,7 +43,7 @@ def make_controller(name: str, robot: RobotDescription, dt: float,
     if name == "model_based":
         return ModelBasedController(
             robot, load_table(ModelBasedGains, gains_file(gains, "model_based"), dt))
-    from cdpr_ros.control.policy import PolicyController
+    from cdpr_ros.policy.controller import PolicyController
 
     return PolicyController.from_name(robot, name)
 

@@ -1,6 +1,6 @@
 """``policy_controller``: an RL policy from ``policies/`` as a controller node.
 
-The node runs only the pickle-free export (:mod:`cdpr_ros.control.policy_file`: ``.npz``
+The node runs only the pickle-free export (:mod:`cdpr_ros.policy.file_format`: ``.npz``
 weights loaded with ``allow_pickle=False`` plus a JSON spec), never an SB3 zip, and only files
 listed with a matching sha256 in the package's ``policies/manifest.json`` or in the one
 ``trusted_manifest`` named at start-up (read-only). ``policy`` names a manifest entry (``trpo``,
@@ -27,10 +27,10 @@ import math
 from pathlib import Path
 from typing import Any
 
-from cdpr_ros.control.policy import PolicyController
-from cdpr_ros.control.policy_file import manifest_path
 from cdpr_ros.nodes.controller_node import PARAMETERS as CONTROLLER_PARAMETERS
 from cdpr_ros.nodes.controller_node import ControllerNode, controller_name_param
+from cdpr_ros.policy.controller import PolicyController
+from cdpr_ros.policy.file_format import manifest_path
 from cdpr_ros.rl.manifest import PolicyError
 from cdpr_ros.ros.params import Param, ParameterTable
 from cdpr_ros.ros.runner import run_node

@@ -20,7 +20,7 @@ from stable_baselines3.common.vec_env.base_vec_env import (
 
 from cdpr_ros.model.robot import RobotDescription, load_robot
 from cdpr_ros.rl.task import CDPRTask, TaskConfig
-from cdpr_ros.rl.tracking_task import make_task
+from cdpr_ros.rl.tasks import make_task
 
 ENV_ID = "CDPR4-v0"
 
@@ -28,6 +28,8 @@ ENV_ID = "CDPR4-v0"
 def make_spaces(task: CDPRTask) -> tuple[gym.spaces.Box, gym.spaces.Space]:
     obs_space = gym.spaces.Box(task.obs_low, task.obs_high, dtype=np.float32)
     n = task.robot.n_cables
+    if task.config.base != "none":  # a residual acceleration per axis, not tensions
+        return obs_space, gym.spaces.Box(-1.0, 1.0, (3,), dtype=np.float32)
     if task.config.action_type == "discrete":
         action_space: gym.spaces.Space = gym.spaces.MultiDiscrete(
             [task.config.discrete_levels] * n)

@@ -93,8 +93,12 @@ def register_policy(
     seed: int,
     stages: list[dict[str, Any]],
     hyperparams: dict[str, Any],
+    base: dict[str, Any] | None = None,
+    curve: list[dict[str, float]] | None = None,
 ) -> dict[str, Any]:
-    """Add or replace ``name`` in the manifest beside ``zip_path``."""
+    """Add or replace ``name`` in the manifest beside ``zip_path``; ``base`` describes the
+    controller under a residual policy (its kind and gains table), ``curve`` the learning
+    curve (:func:`cdpr_ros.rl.training.training_curve`)."""
     entry = {
         "file": zip_path.name,
         "algo": algo,
@@ -113,6 +117,10 @@ def register_policy(
         "code_version": code_version(),
         "metrics": {},
     }
+    if base is not None:
+        entry["base"] = base
+    if curve:
+        entry["curve"] = curve
     data = read_manifest(directory)
     old = data["policies"].get(name, {})
     if old.get("thresholds"):

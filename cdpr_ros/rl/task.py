@@ -29,9 +29,13 @@ from cdpr_ros.model.kinematics import sample_feasible
 from cdpr_ros.model.robot import RobotDescription
 from cdpr_ros.reference.waypoints import within_tolerance
 
+RESIDUAL_OBS_DIM = 21
+"""Observation of a residual policy without the period (:mod:`cdpr_ros.rl.residual_task`)."""
+
 ActionType = Literal["continuous", "discrete"]
 TargetSampling = Literal["reachable", "paper"]
 TaskKind = Literal["reach", "track"]
+BaseController = Literal["none", "model_based"]
 
 
 @dataclass(frozen=True)
@@ -53,6 +57,13 @@ class TaskConfig:
     ``mass_range`` ``r`` (training only, 0 in the paper) gives each episode's plant a true mass
     of the model's times ``U(1 - r, 1 + r)``, drawn at its start (domain randomisation: the
     controller keeps the model's mass).
+
+    ``base: model_based`` (tracking only) makes the policy a residual one
+    (:mod:`cdpr_ros.rl.residual_task`): the model-based controller computes the tensions and
+    the policy's 3-D action adds up to ``residual_accel`` m/s^2 per axis to the acceleration
+    it asks for; the observation is the residual one (21-D, one more with ``dt_obs``). With
+    ``residual_dt_ref`` the bound shrinks as ``(residual_dt_ref / dt)^2`` at periods above it
+    (:func:`cdpr_ros.rl.residual_task.residual_gain`).
 
     ``precision_bonus`` (0 in the paper) in [0, 1) scales the success reward by
     ``1 - precision_bonus * d / (sqrt(3) tolerance)``: a target entered at its centre earns the
@@ -82,6 +93,9 @@ class TaskConfig:
     track_error_scale: float = 0.002
     max_latency: float = 0.0
     mass_range: float = 0.0
+    base: BaseController = "none"
+    residual_accel: float = 2.0
+    residual_dt_ref: float | None = None
     realism: Realism = field(default_factory=Realism)
 
     def __post_init__(self) -> None:
@@ -95,6 +109,16 @@ class TaskConfig:
             raise ValueError("track_max_speed must be >= 0 and track_error_scale > 0")
         if not 0.0 <= self.max_latency < self.dt:
             raise ValueError("max_latency must be in [0, dt)")
+        if self.base not in ("none", "model_based"):
+            raise ValueError(f"base must be 'none' or 'model_based', got {self.base!r}")
+        if self.base != "none" and (self.task != "track" or self.action_type != "continuous"):
+            raise ValueError("a residual policy (base: model_based) needs task 'track' and "
+                             "continuous actions")
+        if not (isinstance(self.residual_accel, (int, float)) and self.residual_accel > 0):
+            raise ValueError(f"residual_accel must be > 0 m/s^2, got {self.residual_accel!r}")
+        if self.residual_dt_ref is not None and not self.residual_dt_ref > 0:
+            raise ValueError(f"residual_dt_ref must be > 0 s or None, got "
+                             f"{self.residual_dt_ref!r}")
         if not 0.0 <= self.mass_range < 0.9:
             raise ValueError(f"mass_range must be in [0, 0.9), got {self.mass_range}")
         if not 0 < self.dt <= 2.0:
@@ -125,6 +149,8 @@ class TaskConfig:
 
     @property
     def obs_dim(self) -> int:
+        if self.base != "none":
+            return RESIDUAL_OBS_DIM + int(self.dt_obs)
         return (12 if self.target_velocity_obs else 9) + int(self.dt_obs)
 
 

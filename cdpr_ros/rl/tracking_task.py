@@ -80,6 +80,11 @@ class RandomReferences:
         vel = (self.amp * self.omega * np.cos(arg)).sum(axis=1)
         return pos, vel
 
+    def acceleration(self, t: np.ndarray) -> np.ndarray:
+        """Acceleration (N, 3) of every reference at times ``t`` (N,); a jump has none."""
+        arg = self.omega * t[:, None, None] + self.phase
+        return -(self.amp * self.omega**2 * np.sin(arg)).sum(axis=1)
+
 
 class TrackingTask(CDPRTask):
     """N episodes of reference tracking over one batched plant (same spaces as 12-D reaching)."""
@@ -115,11 +120,3 @@ class TrackingTask(CDPRTask):
         reward = np.where(out, reward - cfg.out_of_bounds_penalty, reward)
         reached = np.zeros(self.n, dtype=bool)
         return self.observation(), reward, out, truncated & ~out, reached, out
-
-
-def make_task(robot: RobotDescription, config: TaskConfig | None = None, n: int = 1,
-              seed: int | None = None) -> CDPRTask:
-    """The task ``config.task`` names: the paper's reaching task or reference tracking."""
-    config = config or TaskConfig()
-    cls = TrackingTask if config.task == "track" else CDPRTask
-    return cls(robot, config, n, seed)

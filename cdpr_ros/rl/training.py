@@ -105,6 +105,10 @@ def task_config(spec: TrainSpec, extra: dict[str, Any] | None = None) -> TaskCon
     if spec.train_dts:
         options["dt_obs"] = True
     options.update(extra or {})
+    if isinstance(options.get("realism"), dict):  # the plant's imperfections in training
+        from cdpr_ros.model.dynamics import Realism
+
+        options["realism"] = Realism(**options["realism"])
     return TaskConfig(**options)
 
 
@@ -187,17 +191,42 @@ def _learn(model: BaseAlgorithm, steps: int, limit_s: float | None, progress: bo
     return model.num_timesteps - start, time.monotonic() - t0
 
 
-def plot_training_curves(monitor_csvs: list[Path], out_png: Path, title: str) -> None:
-    """Mean episode length and reward vs steps (the paper's Fig. 1) from VecMonitor CSVs."""
+def read_monitors(monitor_csvs: list[Path]) -> tuple[np.ndarray, np.ndarray]:
+    """Episode rewards and lengths, in order, from VecMonitor CSVs (missing files skipped)."""
     rewards: list[float] = []
     lengths: list[int] = []
     for path in monitor_csvs:
+        if not path.is_file():
+            continue
         with path.open() as fh:
             fh.readline()  # JSON header line
             for row in csv.DictReader(fh):
                 rewards.append(float(row["r"]))
                 lengths.append(int(row["l"]))
-    if not rewards:
+    return np.array(rewards), np.array(lengths, dtype=np.int64)
+
+
+def training_curve(monitor_csvs: list[Path], points: int = 40) -> list[dict[str, float]]:
+    """The learning curve for the manifest: ``points`` windows of consecutive episodes, each
+    with the env steps done at its end and its mean episode reward, length and reward per
+    step."""
+    rewards, lengths = read_monitors(monitor_csvs)
+    if len(rewards) == 0:
+        return []
+    steps = np.cumsum(lengths)
+    out = []
+    for chunk in np.array_split(np.arange(len(rewards)), min(points, len(rewards))):
+        r, n = rewards[chunk], lengths[chunk]
+        out.append({"steps": int(steps[chunk[-1]]), "episode_reward": round(float(r.mean()), 4),
+                    "episode_length": round(float(n.mean()), 2),
+                    "reward_per_step": round(float(r.sum() / n.sum()), 5)})
+    return out
+
+
+def plot_training_curves(monitor_csvs: list[Path], out_png: Path, title: str) -> None:
+    """Mean episode length and reward vs steps (the paper's Fig. 1) from VecMonitor CSVs."""
+    rewards, lengths = read_monitors(monitor_csvs)
+    if len(rewards) == 0:
         return
     steps = np.cumsum(lengths)
     window = max(1, len(rewards) // 200)
@@ -274,10 +303,27 @@ def train(
         stages=stages,
         hyperparams={"n_envs": spec.n_envs, "lr0": spec.lr0, **spec.hyperparams,
                      "policy_kwargs": spec.policy_kwargs, "action_noise": spec.action_noise,
-                     "reward_scale": spec.reward_scale},
+                     "reward_scale": spec.reward_scale, "train_dts": spec.train_dts},
+        base=base_description(task_config(spec)),
+        curve=training_curve(csvs),
     )
     (log_dir / "train_summary.json").write_text(json.dumps(entry, indent=2))
     return entry
+
+
+def base_description(config: TaskConfig) -> dict[str, Any] | None:
+    """What the manifest records of a residual policy's base controller: its kind and the
+    tuned table it was trained on (the policy runs on those gains wherever it is loaded)."""
+    if config.base == "none":
+        return None
+    from dataclasses import asdict
+
+    from cdpr_ros.control.gains import read_table
+    from cdpr_ros.control.model_based import ModelBasedGains
+
+    table = read_table(ModelBasedGains)
+    return {"controller": config.base,
+            "gains": {f"{dt:g}": asdict(g) for dt, g in sorted(table.items())}}
 
 
 def config_to_dict(config: TaskConfig) -> dict[str, Any]:

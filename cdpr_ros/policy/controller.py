@@ -3,7 +3,7 @@
 Two sources, one inference path (:class:`~cdpr_ros.control.network.PolicyNetwork`, numpy):
 
 - :meth:`PolicyController.from_file`: the pickle-free export
-  (:mod:`cdpr_ros.control.policy_file`), the only one the nodes load;
+  (:mod:`cdpr_ros.policy.file_format`), the only one the nodes load;
 - :meth:`PolicyController.from_name`: the stable-baselines3 / sb3-contrib zip, which unpickles
   code and is for training and offline evaluation only. Loading goes through the policy
   manifest (``policies/manifest.json``): a zip whose sha256 or spaces do not match its entry
@@ -21,9 +21,9 @@ import numpy as np
 
 from cdpr_ros.control.base import Setpoint, State
 from cdpr_ros.control.network import PolicyNetwork
-from cdpr_ros.control.policy_file import load_policy_file
 from cdpr_ros.model.robot import RobotDescription
 from cdpr_ros.paths import policies_dir
+from cdpr_ros.policy.file_format import load_policy_file
 from cdpr_ros.rl.algorithms import algorithm_class
 from cdpr_ros.rl.manifest import PolicyError, read_manifest, sha256_mismatch, space_to_dict
 from cdpr_ros.rl.task import TaskConfig, actions_to_tensions, build_observation
@@ -133,20 +133,34 @@ class PolicyController:
             raise PolicyError(f"policy expects {network.input_dim}-D observations, the task "
                               f"gives {config.obs_dim}-D")
 
+    @staticmethod
+    def create(robot: RobotDescription, network: PolicyNetwork, config: TaskConfig,
+               name: str = "policy", model: Any = None,
+               base: Any = None) -> PolicyController:
+        """The controller of a policy: plain, or a residual one on its ``base`` (a manifest
+        entry's or a spec's description of the model-based controller under it)."""
+        if config.base == "none":
+            return PolicyController(robot, network, config, name=name, model=model)
+        from cdpr_ros.policy.residual import ResidualPolicyController, gains_table
+
+        return ResidualPolicyController(robot, network, config, gains_table(base), name=name,
+                                        model=model)
+
     @classmethod
     def from_name(cls, robot: RobotDescription, name_or_path: str,
                   directory: Path | None = None) -> PolicyController:
         """From the SB3 zip (unpickles it: training and offline evaluation only)."""
         model, entry = load_policy(name_or_path, directory)
-        return cls(robot, FastPolicy(model), config_from_entry(entry), name=entry["name"],
-                   model=model)
+        return cls.create(robot, FastPolicy(model), config_from_entry(entry),
+                          name=entry["name"], model=model, base=entry.get("base"))
 
     @classmethod
     def from_file(cls, robot: RobotDescription, name_or_path: str,
                   trusted_manifest: Path | None = None) -> PolicyController:
         """From the pickle-free export, listed in the package's or the trusted manifest."""
         loaded = load_policy_file(name_or_path, trusted_manifest)
-        return cls(robot, loaded.network, loaded.config, name=loaded.name)
+        return cls.create(robot, loaded.network, loaded.config, name=loaded.name,
+                          base=loaded.spec.get("base"))
 
     def reset(self) -> None:
         pass

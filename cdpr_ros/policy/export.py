@@ -2,7 +2,7 @@
 
 SB3 / torch are needed here only (the zip is unpickled, so export only zips you trust, i.e.
 those listed with their sha256 in the manifest). The exported network is
-:class:`~cdpr_ros.control.policy.FastPolicy`'s own arrays, so offline figures computed from the
+:class:`~cdpr_ros.policy.controller.FastPolicy`'s own arrays, so offline figures computed from the
 zip and a node running the export use the same numbers; the export is read back and checked
 against it before the manifest is updated.
 """
@@ -14,9 +14,9 @@ from typing import Any
 
 import numpy as np
 
-from cdpr_ros.control.policy import FastPolicy, load_policy
-from cdpr_ros.control.policy_file import load_policy_file, write_policy_files
 from cdpr_ros.paths import policies_dir
+from cdpr_ros.policy.controller import FastPolicy, load_policy
+from cdpr_ros.policy.file_format import load_policy_file, write_policy_files
 from cdpr_ros.rl.manifest import MANIFEST, PolicyError, read_manifest, write_manifest
 
 

@@ -42,7 +42,7 @@ MAX_FILE_BYTES = 64 << 20  # a shipped policy is < 1 MB; refuse to read anything
 
 @dataclass(frozen=True)
 class PolicyFile:
-    """A loaded, verified export: what :class:`~cdpr_ros.control.policy.PolicyController`
+    """A loaded, verified export: what :class:`~cdpr_ros.policy.controller.PolicyController`
     needs, nothing unpickled."""
 
     name: str
@@ -55,6 +55,10 @@ class PolicyFile:
 
 def observation_layout(config: TaskConfig) -> list[str]:
     """The observation's slots in order, as the task builds it (3 values each, dt 1)."""
+    if config.base != "none":
+        from cdpr_ros.rl.residual_task import RESIDUAL_LAYOUT
+
+        return RESIDUAL_LAYOUT + (["dt"] if config.dt_obs else [])
     target = "target" if config.target_error_gain is None else "target_error_scaled"
     layout = ["position", "velocity_clipped", target]
     if config.target_velocity_obs:
@@ -78,14 +82,17 @@ def policy_spec(name: str, network: PolicyNetwork, entry: Mapping[str, Any],
                 weights: str) -> dict[str, Any]:
     """The JSON spec of ``network`` for the manifest ``entry`` it was exported from."""
     config = TaskConfig(**entry["env"])
+    mapping = ("linear onto [tension_min, tension_max]" if config.base == "none" else
+               f"{config.base} tensions for its acceleration + residual_gain(dt) * action "
+               f"(m/s^2: residual_accel, times (residual_dt_ref / dt)^2 above residual_dt_ref)")
     action: dict[str, Any] = {"type": config.action_type, "head": network.head,
-                              "to_tensions": "linear onto [tension_min, tension_max]"}
+                              "to_tensions": mapping}
     if network.discrete is not None:
         action.update(nvec=network.discrete.tolist(), levels=config.discrete_levels)
     else:
         action.update(low=network.low.tolist(), high=network.high.tolist(),
                       clip=[-1.0, 1.0])
-    return {
+    spec: dict[str, Any] = {
         "format": FORMAT,
         "name": name,
         "algo": entry["algo"],
@@ -101,6 +108,9 @@ def policy_spec(name: str, network: PolicyNetwork, entry: Mapping[str, Any],
         "env": {k: v for k, v in asdict(config).items() if k != "realism"},
         "robot": entry.get("robot", {}),
     }
+    if entry.get("base") is not None:
+        spec["base"] = entry["base"]
+    return spec
 
 
 def write_policy_files(directory: Path, name: str, network: PolicyNetwork,
@@ -270,6 +280,10 @@ def _check_spec(spec: Any, entry: Mapping[str, Any], network: PolicyNetwork,
     elif (network.discrete is not None or network.low.tolist() != space.get("low")
           or network.high.tolist() != space.get("high")):
         return "its action bounds do not match the action space"
+    if spec.get("base") != entry.get("base"):
+        return "its base controller does not match the manifest entry"
+    if config.base != "none" and spec.get("base") is None:
+        return f"its task runs on a {config.base} base but it describes none"
     if spec.get("dt") != config.dt:
         return f"its dt {spec.get('dt')} is not its task config's {config.dt}"
     return None
