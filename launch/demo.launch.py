@@ -5,10 +5,10 @@ and command_arbiter with ``share/cdpr_ros/config/demo.yaml``, and a bag_recorder
 topics as the demo's bag (cdpr_ros/orchestration/demo.py). ``make demo`` drives segments through
 parameters; here the trajectory publisher runs the circle at once (``running:=false`` to hold),
 and the controller is swapped with
-``ros2 param set /command_arbiter active_controller ppo_track``.
+``ros2 param set /command_arbiter active_controller ppo_residual``.
 
 Arguments: ``robot`` (``sim``: sim_node; ``servo``: servo_driver, its bus as demo.yaml says,
-plus state_estimator), ``policy`` (ppo_track), ``rate`` (control rate, Hz), ``running``,
+plus state_estimator), ``policy`` (ppo_residual), ``rate`` (control rate, Hz), ``running``,
 ``record`` (true: record a bag) and ``bag`` (its folder; empty: ``rosbag2_<date-time>`` in the
 cwd).
 """
@@ -40,7 +40,7 @@ def generate_launch_description() -> LaunchDescription:
         DeclareLaunchArgument('robot', default_value='sim', choices=['sim', 'servo'],
                               description='robot side: sim_node, or servo_driver + '
                               'state_estimator'),
-        DeclareLaunchArgument('policy', default_value='ppo_track',
+        DeclareLaunchArgument('policy', default_value='ppo_residual',
                               description='policy of the second controller (policies/)'),
         DeclareLaunchArgument('rate', default_value='10.0', description='control rate, Hz'),
         DeclareLaunchArgument('running', default_value='true',

@@ -60,7 +60,7 @@ def sim_demo(tmp_path_factory, _ros_isolation):
 def check_segments(summary: dict, out: str) -> None:
     segments = summary["segments"]
     assert [(s["controller"], s["trajectory"]) for s in segments] == [
-        ("pid", "circle"), ("ppo_track", "circle"), ("pid", "spiral2")]
+        ("pid", "circle"), ("ppo_residual", "circle"), ("pid", "spiral2")]
     for seg in segments:
         assert seg["control_rate_hz"] == 10.0
         # at most one gap: a 2-core CI machine starved the robot side once (1 gap in 97)
@@ -68,7 +68,7 @@ def check_segments(summary: dict, out: str) -> None:
         assert seg["sources"] == [seg["controller"]], out  # only the active controller drove it
     assert segments[0]["rms_m"] < 0.01  # PID tracks the circle within millimetres (typ. 0.6,
     # 5.4 once in a full CI run on 2 cores)
-    assert segments[1]["rms_m"] < 0.01  # and so does the tracking policy
+    assert segments[1]["rms_m"] < 0.01  # and so does the residual policy
     assert summary["robot"]["rejected"] == "0"
 
 
@@ -117,12 +117,12 @@ def check_bag(run: Path, summary: dict, out: str) -> None:
     assert not (bag / ".active").exists()  # every split closed
     assert set(counts) == {"/cdpr/state", "/cdpr/cable_forces", "/cdpr/setpoint",
                            "/cdpr/active_controller", "/cdpr/pid/cable_forces",
-                           "/cdpr/ppo_track/cable_forces"}
+                           "/cdpr/ppo_residual/cable_forces"}
     assert stored == sum(counts.values())
     assert counts["/cdpr/state"] > 1000  # 100 Hz over the run
     # every command of the scored segments, and those of the moves and the set-up
     assert counts["/cdpr/cable_forces"] >= sum(s["commands"] for s in summary["segments"])
-    assert counts["/cdpr/active_controller"] >= 3  # pid -> ppo_track -> pid
+    assert counts["/cdpr/active_controller"] >= 3  # pid -> ppo_residual -> pid
 
 
 def test_demo_ctrl_c_leaves_nothing_running(tmp_path, ros_env):

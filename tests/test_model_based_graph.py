@@ -1,8 +1,9 @@
 """A runtime swap PID -> model-based -> policy behind command_arbiter, real processes.
 
 sim_node, trajectory_publisher, pid_controller, model_based_controller and policy_controller
-(ppo_track) all run (hot standby); one slow circle is driven by each in turn, switched through
-the arbiter's ``active_controller`` parameter. After each switch the robot is driven by that
+(ppo_residual, the residual policy on the model-based controller) all run (hot standby); one
+slow circle is driven by each in turn, switched through the arbiter's ``active_controller``
+parameter. After each switch the robot is driven by that
 controller (the ``controller`` field of what reaches ``cdpr/cable_forces``) and tracks the
 circle within that controller's bound.
 """
@@ -23,16 +24,18 @@ from cdpr_ros.ros.conversions import stamp_to_ns, xyz
 
 pytestmark = pytest.mark.ros
 DEEP = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE)
-POLICY = "ppo_track"
+POLICY = "ppo_residual"
 PERIOD = 18.0  # s: one circle, 6 s per controller
 SWITCHES = (("pid", 0.0), ("model_based", 6.0), (POLICY, 12.0))  # who, from (s after the start)
 SETTLE = 1.0  # s after a switch before the window is scored
 MARGIN = 0.3  # s before the next switch where it ends
 # RMS bounds (m) in real time at 10 Hz on a loaded 2-core machine. Offline (timed protocol,
-# this circle): PID 0.32 mm, model-based 0.013 mm, ppo_track 1.9 mm; live, measured: PID
-# 0.4 mm, model-based 0.03 mm, ppo_track 2.0 mm. A starved sim (a period without a command,
-# counted as a gap) once took the PID's window to 2.5 mm; the bounds leave room for that.
-BOUNDS = {"pid": 0.003, "model_based": 0.001, POLICY: 0.006}
+# this circle): PID 0.32 mm, model-based 0.013 mm, ppo_residual 0.43 mm (1.3 mm with commands
+# up to 20 ms late); live, measured: PID 0.4 mm, model-based 0.03 mm (ppo_track, the policy
+# this test swapped to before: 1.9 offline, 2.0 mm live, bound 6 mm). A starved sim (a period
+# without a command, counted as a gap) once took the PID's window to 2.5 mm; the bounds leave
+# room for that.
+BOUNDS = {"pid": 0.003, "model_based": 0.001, POLICY: 0.004}
 
 def sim_gaps(diags: list) -> str:
     """The sim's gap counter, first and last report (a loaded machine shows here)."""

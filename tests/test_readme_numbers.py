@@ -80,7 +80,7 @@ def test_table_1_in_the_fine_plant():
     values = {(r["controller"], r["trajectory"]): r["rms_m"] for r in rows_of("paper_table.json")}
     rows = table_after("**Table 1 in the fine plant**")
     assert "model_based" in {n for row in rows for n in controller_names(row[0])}
-    assert check(rows, values, ["circle", "spiral1", "spiral2"]) == 30
+    assert check(rows, values, ["circle", "spiral1", "spiral2"]) == 33
 
 
 def test_table_1_in_the_paper_plant():

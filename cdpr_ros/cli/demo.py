@@ -27,7 +27,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="cdpr-demo", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--duration", type=float, default=60.0, help="about this long, s")
-    parser.add_argument("--policy", default="ppo_track", help="policy for the swap segment")
+    parser.add_argument("--policy", default="ppo_residual", help="policy for the swap segment")
     parser.add_argument("--rate", type=float, default=10.0, help="control rate, Hz")
     parser.add_argument("--out", default="runs/latest", help="output folder")
     parser.add_argument("--robot", choices=ROBOT_SIDES, default="sim",

@@ -152,10 +152,10 @@ def _cmd_physical_limit(args: argparse.Namespace) -> int:
 
 
 def _cmd_robust_targets(args: argparse.Namespace) -> int:
-    from cdpr_ros.evaluation.robust_targets import robust_targets_table
+    from cdpr_ros.evaluation.robust_targets import DEFAULT_CONTROLLERS, robust_targets_table
 
     args.out.mkdir(parents=True, exist_ok=True)
-    robust_targets_table(args.out, args.controllers, args.mode)
+    robust_targets_table(args.out, args.controllers or DEFAULT_CONTROLLERS, args.mode)
     print((args.out / "robust_targets.md").read_text())
     return 0
 
@@ -275,8 +275,8 @@ def build_parser() -> argparse.ArgumentParser:
     robust = sub.add_parser("robust-targets", help="issue #14's targets: timed tracking under "
                             "latency, mass error, other dt, the paper plant and noise "
                             "(results/robust_targets.*)")
-    robust.add_argument("--controllers", nargs="+",
-                        default=["pid", "model_based", "ppo_track", "trpo_track"])
+    robust.add_argument("--controllers", nargs="+", default=None,
+                        help="default: pid, model_based, ppo_track, trpo_track, ppo_residual")
     robust.add_argument("--mode", default="fine", choices=["fine", "paper"],
                         help="plant of every condition but the paper-plant one")
     robust.add_argument("--out", type=Path, default=Path("results"))

@@ -40,7 +40,7 @@ from cdpr_ros.rl.manifest import read_manifest
 from cdpr_ros.rl.task import TaskConfig
 
 CONTROLLER_ORDER = ("ddpg", "td3", "ppo", "ppo_discrete", "trpo", "trpo_track", "ppo_track",
-                    "ppo_track_slow", "pid", "model_based")
+                    "ppo_track_slow", "ppo_residual", "pid", "model_based")
 # controllers built from a tuned gains table (config/<name>_gains.yaml), not a policy file
 TUNED_CONTROLLERS = ("pid", "model_based")
 # the plants the dt sweep and the robustness table run in: the one our policies were trained
@@ -56,7 +56,8 @@ PAPER_TABLE = {
 # Which paper row each of our controllers is compared with: its algorithm's. The paper's "DDPG"
 # was TD3 (REFERENCE.md), so td3 and real DDPG are both set beside it.
 PAPER_ROW = {"ddpg": "ddpg", "td3": "ddpg", "ppo": "ppo", "ppo_discrete": "ppo",
-             "ppo_track": "ppo", "ppo_track_slow": "ppo", "trpo": "trpo", "trpo_track": "trpo",
+             "ppo_track": "ppo", "ppo_track_slow": "ppo", "ppo_residual": "ppo", "trpo": "trpo",
+             "trpo_track": "trpo",
              "pid": "pid"}
 SWEEP_DTS = (0.02, 0.05, 0.1, 0.2, 0.3, 0.5)
 
@@ -151,7 +152,9 @@ def tracking_table(out: Path, controllers: list[str], mode: str) -> dict:
         "ppo, ppo_discrete and trpo were trained to reach fixed targets (the paper's task) and "
         "see the moving reference only as a target: they lag it. td3, ddpg, trpo_track, "
         "ppo_track and ppo_track_slow (at dt = 0.3 s) were trained to track moving references "
-        "(cdpr_ros.rl.tracking_task) and see the reference velocity.",
+        "(cdpr_ros.rl.tracking_task) and see the reference velocity. ppo_residual corrects "
+        "model_based (on the gains recorded with it) by a learned acceleration "
+        "(cdpr_ros.rl.residual_task).",
         TUNED_NOTE,
     ]
     write_table(out / "tracking_table", table,

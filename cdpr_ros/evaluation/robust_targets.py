@@ -21,7 +21,7 @@ from cdpr_ros.model.dynamics import Realism
 from cdpr_ros.model.robot import load_robot
 from cdpr_ros.reference.trajectories import PAPER_TRAJECTORIES
 
-DEFAULT_CONTROLLERS = ["pid", "model_based", "ppo_track", "trpo_track"]
+DEFAULT_CONTROLLERS = ["pid", "model_based", "ppo_track", "trpo_track", "ppo_residual"]
 
 
 @dataclass(frozen=True)

@@ -184,7 +184,7 @@ def plot(path: Path, rows: list[dict]) -> None:
     plt.close(fig)
 
 
-def run(out: Path, policy: str = "ppo_track", duration: float = 60.0,
+def run(out: Path, policy: str = "ppo_residual", duration: float = 60.0,
         rate: float = 10.0, robot: str = "sim") -> int:
     """One demo run into ``out``: about ``duration`` s of segments (``policy`` for the swap,
     controllers at ``rate`` Hz, the robot side ``robot``: sim or servo); prints the report and
