@@ -535,11 +535,13 @@ def timed_play(ros, env, bag_path: Path, settings: dict[str, Any],
 @pytest.mark.parametrize("name", FIXTURE_BAGS)
 def test_player_replays_fixture(ros, ros_env, name):
     path = FIXTURES / name
-    settings = PLAY_SETTINGS.get(name, {})
-    log, sink, expected = timed_play(ros, ros_env, path, settings, timing=name in PLAY_SETTINGS)
+    settings: dict[str, Any] = dict(PLAY_SETTINGS.get(name, {}))
     with BagReader(path) as bag:
-        unknown = sorted({c.msgtype for c in bag.connections
-                          if import_message_class(c.msgtype) is None})
+        types = {c.msgtype for c in bag.connections}
+    unknown = sorted(t for t in types if import_message_class(t) is None)
+    if types and set(unknown) == types:  # nothing it can play: asked for (else an error)
+        settings["allow_nothing_to_play"] = True
+    log, sink, expected = timed_play(ros, ros_env, path, settings, timing=name in PLAY_SETTINGS)
     if unknown:  # test_msgs (not installed here), incl. service event types: skipped, named
         warning = next(line for line in log.splitlines() if "skipping" in line)
         assert "WARN" in warning and all(t in warning for t in unknown), log
@@ -642,6 +644,18 @@ def test_player_offset_duration_loop(ros, ros_env, tmp_path):
     assert data[:6] == ["m2", "m3"] * 3  # the window [50, 130) ms holds m2 (80) and m3 (120)
 
 
+def unplayable_bag(path: Path) -> Path:
+    """A real bag whose one topic has a type no installed package generates."""
+    from rosbags.rosbag2 import Writer
+
+    with Writer(path, version=9) as writer:
+        conn = writer.add_connection("/odd", "nope_msgs/msg/Odd", msgdef="int32 a",
+                                     rihs01="RIHS01_" + "0" * 64)
+        for i in range(3):
+            writer.write(conn, 1_000_000_000 + i, b"\x00\x01\x00\x00" + i.to_bytes(4, "little"))
+    return path
+
+
 def test_bad_input_is_one_line_and_exit_1(tmp_path, ros_env):
     (tmp_path / "exists").mkdir()
     (tmp_path / "garbage.mcap").write_bytes(b"\x89MCAP0\r\n" + bytes(500))
@@ -653,6 +667,9 @@ def test_bad_input_is_one_line_and_exit_1(tmp_path, ros_env):
         "no such bag": ("bag_player", {"bag": tmp_path / "missing"}),
         "cannot read bag": ("bag_player", {"bag": tmp_path / "garbage.mcap"}),
         "remap rule": ("bag_player", {"bag": tmp_path / "garbage.mcap", "remap": ["/a"]}),
+        "nothing to play in": ("bag_player", {"bag": unplayable_bag(tmp_path / "unplayable")}),
+        "selects none of its topics": ("bag_player", {"bag": tmp_path / "unplayable",
+                                                      "topics": ["/elsewhere"]}),
     }
     procs = {what: start(exe, ros_env, params) for what, (exe, params) in cases.items()}
     for what, proc in procs.items():

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import sqlite3
 import subprocess
@@ -228,6 +229,51 @@ def test_reindex_relists_complete_splits(tmp_path, capsys):
         assert [raw for _, _, raw in reader.messages()] == sent
 
 
+def test_reindex_of_a_lost_metadata_records_per_message_zstd(tmp_path, capsys):
+    """Without metadata.yaml nothing says the messages are compressed: reindex sees the zstd
+    frames and records it, so that a reader decompresses them (it wrote '' before)."""
+    bag = tmp_path / "run"
+    writer, sent = write_state_bag(bag, "sqlite3", "zstd", n=12, split_ns=100)
+    writer.close()
+    (bag / "metadata.yaml").unlink()
+    assert bag_cli.main(["reindex", str(bag)]) == 0
+    meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert (meta["compression_format"], meta["compression_mode"]) == ("zstd", "message")
+    with Reader(bag) as reader:
+        assert [raw for _, _, raw in reader.messages()] == sent
+    plain = tmp_path / "plain"  # and an uncompressed bag stays uncompressed
+    writer, _ = write_state_bag(plain, "sqlite3", "none", n=5, split_ns=0)
+    writer.close()
+    (plain / "metadata.yaml").unlink()
+    assert bag_cli.main(["reindex", str(plain)]) == 0
+    meta = yaml.safe_load((plain / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert (meta["compression_format"], meta["compression_mode"]) == ("", "")
+
+
+def test_zstd_files_without_metadata_say_what_to_do_and_it_works(tmp_path, capsys):
+    import zstandard
+
+    bag = tmp_path / "run"
+    writer, sent = write_state_bag(bag, "sqlite3", "none", n=12, split_ns=100)
+    writer.close()
+    (bag / "metadata.yaml").unlink()
+    for db in bag.glob("*.db3"):  # as ros2 bag record --compression-mode file leaves them
+        (bag / f"{db.name}.zstd").write_bytes(zstandard.ZstdCompressor().compress(db.read_bytes()))
+        db.unlink()
+    for command in ("info", "reindex"):
+        assert bag_cli.main([command, str(bag)]) == 1
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "2 zstd-compressed split(s) (run_0.db3.zstd" in err, err
+        assert f"zstd -d --rm {bag}/*.zstd), then run cdpr-bag reindex {bag}" in err
+    for packed in bag.glob("*.zstd"):  # what it says to do
+        packed.with_suffix("").write_bytes(
+            zstandard.ZstdDecompressor().stream_reader(packed.read_bytes()).read())
+        packed.unlink()
+    assert bag_cli.main(["reindex", str(bag)]) == 0
+    with Reader(bag) as reader:
+        assert [raw for _, _, raw in reader.messages()] == sent
+
+
 def test_empty_recording_is_a_valid_empty_bag(tmp_path):
     writer, _ = write_state_bag(tmp_path / "e", "sqlite3", "none", n=0, split_ns=100)
     writer.close()
@@ -375,6 +421,35 @@ def test_info_errors_are_one_line(tmp_path, capsys):
                               capture_output=True, text=True, timeout=60)
         assert proc.returncode == 1 and "Traceback" not in proc.stderr
         assert "truncated.mcap" in proc.stderr
+
+
+@pytest.mark.parametrize(("version", "says"), [
+    ("3", "metadata version 3 is not supported: this reader takes versions 4 to 9"),
+    ("10", "metadata version 10 is not supported"),
+    ("banana", "version must be an integer (rosbag2 writes 4 to 9), got 'banana'"),
+    ("5.0", "version must be an integer (rosbag2 writes 4 to 9), got 5.0")])
+def test_a_metadata_version_outside_4_to_9_is_refused_in_one_line(tmp_path, capsys, version,
+                                                                     says):
+    writer, _ = write_state_bag(tmp_path / "bag", "mcap", "none", n=3, split_ns=0)
+    writer.close()
+    meta = tmp_path / "bag" / "metadata.yaml"
+    meta.write_text(re.sub(r"version: 9", f"version: {version}", meta.read_text(), count=1))
+    assert bag_cli.main(["info", str(tmp_path / "bag")]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("cdpr-bag: error: ") and err.count("\n") == 1, err
+    assert says in err and str(meta) in err
+    with pytest.raises(BagError, match=re.escape(says)):
+        BagReader(tmp_path / "bag")
+
+
+@needs_fixtures
+def test_info_shows_the_distro_a_humble_sqlite3_bag_records_in_its_schema_table(capsys):
+    bag = FIXTURES / "sqlite3_humble_sensor_temperature_magfield"  # metadata version 5
+    assert "ros_distro" not in (bag / "metadata.yaml").read_text()
+    assert bag_cli.main(["info", str(bag)]) == 0
+    assert "Version:      5  (ros_distro: humble)" in capsys.readouterr().out
+    assert bag_cli.main(["info", "--json", str(bag)]) == 0
+    assert json.loads(capsys.readouterr().out)["ros_distro"] == "humble"
 
 
 # ---- playback clock --------------------------------------------------------------------------

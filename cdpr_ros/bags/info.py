@@ -72,7 +72,7 @@ def summarize(path: str | Path) -> BagSummary:
                             if p.suffix in STORAGE_SUFFIXES) if active and active.is_dir() else []
         return BagSummary(
             path=str(path), storage=storage, files=files, version=meta.get("version"),
-            ros_distro=bag.reader.ros_distro or None, compression=compression,
+            ros_distro=bag.ros_distro, compression=compression,
             message_count=sum(t.count for t in topics.values()),
             start_ns=bounds[0] if bounds else None, end_ns=bounds[1] if bounds else None,
             topics=sorted(topics.values(), key=lambda t: t.name), incomplete=incomplete,

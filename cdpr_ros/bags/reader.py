@@ -7,6 +7,7 @@ import shutil
 import sqlite3
 import tempfile
 from collections.abc import Iterator, Sequence
+from contextlib import closing
 from pathlib import Path
 from typing import Any
 
@@ -14,7 +15,9 @@ from rosbags.interfaces import Connection
 from rosbags.rosbag2 import Reader
 
 from cdpr_ros.bags.errors import BagError, oneline
-from cdpr_ros.bags.metadata import STORAGE_SUFFIXES
+from cdpr_ros.bags.metadata import STORAGE_SUFFIXES, read_metadata
+
+MIN_VERSION, MAX_VERSION = 4, 9  # the metadata.yaml versions a bag folder may have
 
 
 class BagReader:
@@ -44,10 +47,14 @@ class BagReader:
     def _resolve(path: Path) -> Path:
         if not path.exists():
             raise BagError(f"no such bag: {path}")
+        if path.is_dir() and (path / "metadata.yaml").is_file():
+            _check_version(path)
         if path.is_dir() and not (path / "metadata.yaml").exists():
             files = sorted(p for p in path.iterdir() if p.suffix in STORAGE_SUFFIXES)
             if len(files) == 1:
                 return files[0]
+            if not files and (hint := compressed_files_hint(path)):
+                raise BagError(hint)
             raise BagError(f"{path} has no metadata.yaml and {len(files)} storage files; "
                            "give one .mcap/.db3 file instead")
         if path.is_file() and path.suffix not in STORAGE_SUFFIXES:
@@ -76,6 +83,26 @@ class BagReader:
         if self._tmp is not None:
             self._tmp.cleanup()
             self._tmp = None
+
+    @property
+    def ros_distro(self) -> str | None:
+        """The ROS distribution that recorded the bag: metadata.yaml's (version 6 and later),
+        else the ``schema`` table of its sqlite3 files (Humble records it only there)."""
+        distro = getattr(self.reader, "ros_distro", None)
+        if distro:
+            return str(distro)
+        for storage in self.storages():
+            path = Path(str(getattr(storage, "path", "")))
+            if path.suffix != ".db3" or not path.is_file():
+                continue
+            try:
+                with closing(sqlite3.connect(path.as_uri() + "?immutable=1", uri=True)) as conn:
+                    row = conn.execute("SELECT ros_distro FROM schema").fetchone()
+            except sqlite3.Error:  # no schema table (Foxy, Galactic): nothing recorded
+                continue
+            if row and row[0]:
+                return str(row[0])
+        return None
 
     @property
     def connections(self) -> list[Connection]:
@@ -116,6 +143,34 @@ class BagReader:
 
     def __exit__(self, *_: object) -> None:
         self.close()
+
+
+def compressed_files_hint(path: Path) -> str | None:
+    """What to do with a folder of whole-file zstd splits (``ros2 bag record
+    --compression-mode file``) that has lost its metadata.yaml, or None if it has none: only
+    a metadata.yaml says they are compressed, and reindexing needs the plain files."""
+    zstd = sorted(p.name for p in path.glob("*.zstd")
+                  if p.name.endswith(tuple(s + ".zstd" for s in STORAGE_SUFFIXES)))
+    if not zstd:
+        return None
+    shown = ", ".join(zstd[:3]) + (", ..." if len(zstd) > 3 else "")
+    return (f"{path} has no metadata.yaml and {len(zstd)} zstd-compressed split(s) ({shown}) "
+            f"that only a metadata.yaml can describe: decompress them (zstd -d --rm "
+            f"{path}/*.zstd), then run cdpr-bag reindex {path}")
+
+
+def _check_version(path: Path) -> None:
+    """Refuse a metadata.yaml whose ``version`` is not one this reader takes (4 to 9)."""
+    if "version" not in (meta := read_metadata(path)):
+        return  # unreadable or without one: rosbags says what is wrong
+    version = meta["version"]
+    if isinstance(version, bool) or not isinstance(version, int):
+        raise BagError(f"{path / 'metadata.yaml'}: version must be an integer (rosbag2 writes "
+                       f"{MIN_VERSION} to {MAX_VERSION}), got {version!r}")
+    if not MIN_VERSION <= version <= MAX_VERSION:
+        raise BagError(f"{path / 'metadata.yaml'}: metadata version {version} is not supported: "
+                       f"this reader takes versions {MIN_VERSION} to {MAX_VERSION} (ROS 2 Foxy "
+                       f"to Jazzy)")
 
 
 def _has_wal(path: Path) -> bool:

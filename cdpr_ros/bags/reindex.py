@@ -17,7 +17,9 @@ from cdpr_ros.bags.metadata import (
     time_span,
     write_metadata,
 )
-from cdpr_ros.bags.reader import BagReader
+from cdpr_ros.bags.reader import BagReader, compressed_files_hint
+
+ZSTD_MAGIC = b"\x28\xb5\x2f\xfd"  # the first four bytes of every zstd frame
 
 
 def reindex(path: str | Path) -> dict[str, Any]:
@@ -26,24 +28,29 @@ def reindex(path: str | Path) -> dict[str, Any]:
     The recovery for a recorder killed while it closed a split (the split file is complete but
     not yet listed) or a lost metadata.yaml. Files that cannot be read (a truncated split) are
     an error; the open split of a killed recorder is under .active/ and is not looked at.
+    Messages stored as zstd frames (sqlite3 with per-message compression) are recorded as
+    ``compression_format: zstd``, ``compression_mode: message``, so that they are decompressed
+    when read; whole-file compressed splits (``.db3.zstd``) are refused with what to do.
     """
     path = Path(path)
     if not path.is_dir():
         raise BagError(f"not a bag folder: {path}")
     files = split_files(path)
     if not files:
-        raise BagError(f"no .mcap or .db3 files in {path}")
+        raise BagError(compressed_files_hint(path) or f"no .mcap or .db3 files in {path}")
     kinds = {p.suffix for p in files}
     if len(kinds) > 1:
         raise BagError(f"{path} mixes .mcap and .db3 files")
     old = read_metadata(path) if (path / "metadata.yaml").exists() else {}
     topics: dict[tuple[str, str], dict[str, Any]] = {}
     entries: list[dict[str, Any]] = []
+    framed = {True: 0, False: 0}  # messages stored as zstd frames, and not
     for file in files:
         counts: dict[int, int] = {}
         with BagReader(file) as bag:
-            for conn, _, _ in bag.messages():
+            for conn, _, data in bag.messages():
                 counts[conn.id] = counts.get(conn.id, 0) + 1
+                framed[data.startswith(ZSTD_MAGIC)] += 1
             for conn in bag.connections:
                 key = (conn.topic, conn.msgtype)
                 if key not in topics:
@@ -62,6 +69,13 @@ def reindex(path: str | Path) -> dict[str, Any]:
         entries.append({"path": file.name, "starting_time": {"nanoseconds_since_epoch": start},
                         "duration": {"nanoseconds": end - start},
                         "message_count": sum(counts.values())})
+    if framed[True] and framed[False]:
+        raise BagError(f"{path}: {framed[True]} of {framed[True] + framed[False]} messages are "
+                       f"zstd frames and the rest are not; a bag compresses all or none")
+    # a message stored as a zstd frame: the recorder compressed it (--compression-mode
+    # message); CDR itself starts with its encapsulation header (0x00 0x01 / 0x00 0x00)
+    compression = ("zstd", "message") if framed[True] else (
+        old.get("compression_format", ""), old.get("compression_mode", ""))
     start, duration = time_span(entries)
     info = {
         "version": 9, "storage_identifier": "mcap" if ".mcap" in kinds else "sqlite3",
@@ -69,8 +83,8 @@ def reindex(path: str | Path) -> dict[str, Any]:
         "starting_time": {"nanoseconds_since_epoch": start},
         "message_count": sum(e["message_count"] for e in entries),
         "topics_with_message_count": list(topics.values()),
-        "compression_format": old.get("compression_format", ""),
-        "compression_mode": old.get("compression_mode", ""),
+        "compression_format": compression[0],
+        "compression_mode": compression[1],
         "relative_file_paths": [e["path"] for e in entries], "files": entries,
         "custom_data": old.get("custom_data"), "ros_distro": old.get("ros_distro") or "rosbags",
     }

@@ -2,7 +2,8 @@
 
 The stored bytes are published as they are (raw publish), one scheduler thread sleeping on the
 monotonic clock until each message is due. Topics whose type has no generated Python class here
-are skipped with one warning that lists them. `topics:=[/cdpr/setpoint]` drives a live graph
+are skipped with one warning that lists them; a bag none of whose topics can play is an error
+(``allow_nothing_to_play`` plays it anyway). `topics:=[/cdpr/setpoint]` drives a live graph
 from recorded setpoints.
 """
 
@@ -81,6 +82,9 @@ PARAMETERS = ParameterTable(
           "acknowledge everything: a burst's lost samples are resent only while the player "
           "lives (Fast DDS acks at its 3 s heartbeat; 0: exit at once)", unit="s", low=0.0,
           high=60.0, read_only=True),
+    Param("allow_nothing_to_play", False, "play (and end at once) a bag with topics none of "
+          "which can be played (types this Python cannot publish, or none selected by topics); "
+          "false: refuse it with an error naming them", read_only=True),
 )
 
 
@@ -154,6 +158,15 @@ class BagPlayer(Node):
         plan = plan_playback(conns, {absolute_topic(t) for t in values["topics"]},
                              parse_remap(values["remap"], _name_error),
                              lambda msgtype: import_message_class(msgtype) is not None)
+        if conns and not plan.outputs and not values["allow_nothing_to_play"]:
+            if plan.skipped:
+                why = "no type this Python can publish: " + ", ".join(
+                    f"{t} [{m}]" for t, m in sorted(plan.skipped.items()))
+            else:
+                why = (f"topics {list(values['topics'])} selects none of its topics ("
+                       + ", ".join(sorted({c.topic for c in conns})) + ")")
+            raise ValueError(f"nothing to play in {values['bag']}: {why}; set "
+                             f"allow_nothing_to_play:=true to play it anyway")
         if plan.missing:
             self.get_logger().warning(f"topics not in the bag: {', '.join(plan.missing)}")
         if plan.unused_remaps:
