@@ -37,6 +37,8 @@
   <exec_depend>python3-stable-baselines3-pip</exec_depend>
   <exec_depend>python3-sb3-contrib-pip</exec_depend>
   <exec_depend>python3-optuna-pip</exec_depend>
+  <exec_depend>python3-onnx</exec_depend>
+  <exec_depend>python3-onnxruntime-pip</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
   <exec_depend>dynamixel_sdk</exec_depend>
   <exec_depend>python3-qpsolvers-pip</exec_depend>

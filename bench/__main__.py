@@ -1,4 +1,5 @@
-"""``python -m bench``: policy inference, environment throughput and the servo round trip
+"""``python -m bench``: policy inference (SB3 predict, the numpy export, onnxruntime on the
+ONNX export), environment throughput and the servo round trip
 (``bench.servo_round_trip``) on this machine.
 
 Prints medians over repeats and the ratios between the variants measured in this same run.
@@ -31,15 +32,19 @@ def median_time(fn: Callable[[], object], number: int, repeat: int) -> float:
 def bench_policy(name: str, repeat: int) -> dict[str, Any]:
     from cdpr_ros.model.robot import load_robot
     from cdpr_ros.policy.controller import FastPolicy, config_from_entry, load_policy
+    from cdpr_ros.policy.file_format import load_policy_file
     from cdpr_ros.rl.tasks import make_task
 
     model, entry = load_policy(name)
     fast = FastPolicy(model)
     obs = make_task(load_robot(), config_from_entry(entry), n=1, seed=0).reset()[0]
+    onnx = load_policy_file(name, runtime="onnxruntime").network
     predict = median_time(lambda: model.predict(obs, deterministic=True), 200, repeat)
     numpy_path = median_time(lambda: fast(obs), 2000, repeat)
+    onnx_path = median_time(lambda: onnx(obs), 2000, repeat)
     return {"policy": name, "predict_us": predict * 1e6, "fast_us": numpy_path * 1e6,
-            "speedup": predict / numpy_path}
+            "onnxruntime_us": onnx_path * 1e6, "speedup": predict / numpy_path,
+            "onnxruntime_over_numpy": onnx_path / numpy_path}
 
 
 def bench_env(repeat: int) -> dict[str, float]:
@@ -92,7 +97,8 @@ def main() -> int:
     print(f"policy inference, one observation (median of {args.repeat}):")
     for r in results["policies"]:
         print(f"  {r['policy']:<15} SB3 predict {r['predict_us']:7.1f} us   "
-              f"FastPolicy {r['fast_us']:6.1f} us   x{r['speedup']:.1f}")
+              f"FastPolicy (numpy) {r['fast_us']:6.1f} us   x{r['speedup']:.1f}   "
+              f"onnxruntime {r['onnxruntime_us']:6.1f} us")
     env = results["env"]
     print("environment steps per second (dt = 0.1 s, fine physics, 1 ms sub-steps):")
     print(f"  single env {env['single_steps_per_s']:9.0f}   VecEnv(16) "

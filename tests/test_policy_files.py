@@ -152,16 +152,22 @@ from cdpr_ros.nodes.policy_controller import PolicyControllerNode
 robot = load_robot()
 names = json.loads(sys.argv[1])
 for name in names:
-    c = PolicyController.from_file(robot, name)
-    t = c.compute(State(np.array([0.0, 0.0, 1.0]), np.zeros(3)),
-                  Setpoint(np.array([0.2, 0.1, 1.1])), c.config.dt)
-    assert t.shape == (4,) and np.all((t >= 0) & (t <= 15)), (name, t)
+    for runtime in ("numpy", "onnxruntime"):
+        c = PolicyController.from_file(robot, name, runtime=runtime)
+        t = c.compute(State(np.array([0.0, 0.0, 1.0]), np.zeros(3)),
+                      Setpoint(np.array([0.2, 0.1, 1.1])), c.config.dt)
+        assert t.shape == (4,) and np.all((t >= 0) & (t <= 15)), (name, runtime, t)
 ctx = rclpy.Context()
 rclpy.init(context=ctx)
-node = PolicyControllerNode(context=ctx)
-results = [r.successful for r in node.set_parameters([Parameter("policy", value=names[-1])])]
-ok = results == [True] and node.controller.name == names[-1]
-node.destroy_node()
+ok = True
+for runtime in ("numpy", "onnxruntime"):
+    node = PolicyControllerNode(context=ctx,
+                                parameter_overrides=[Parameter("runtime", value=runtime)])
+    results = [r.successful for r in node.set_parameters([Parameter("policy", value=names[-1])])]
+    ok = ok and results == [True] and node.controller.name == names[-1]
+    ok = ok and type(node.controller.fast).__name__ == (
+        "OnnxNetwork" if runtime == "onnxruntime" else "PolicyNetwork")
+    node.destroy_node()
 rclpy.shutdown(context=ctx)
 leaked = sorted(m for m in sys.modules if m.split(".")[0] in BLOCKED)
 print(json.dumps({"ok": ok, "leaked": leaked}))
@@ -170,8 +176,9 @@ print(json.dumps({"ok": ok, "leaked": leaked}))
 
 @pytest.mark.ros
 def test_node_runtime_needs_no_torch_nor_sb3(ros_env):
-    """Every shipped export loads and runs, and the node starts and switches policy, with
-    torch, stable_baselines3 and sb3_contrib unimportable."""
+    """Every shipped export loads and runs on both runtimes (numpy, onnxruntime), and the
+    node starts and switches policy on each, with torch, stable_baselines3 and sb3_contrib
+    unimportable."""
     run = subprocess.run([sys.executable, "-c", NO_TORCH, json.dumps(SHIPPED)], env=ros_env,
                          capture_output=True, text=True, timeout=120, check=False)
     assert run.returncode == 0, run.stderr[-3000:]

@@ -30,7 +30,7 @@ from typing import Any
 from cdpr_ros.nodes.controller_node import PARAMETERS as CONTROLLER_PARAMETERS
 from cdpr_ros.nodes.controller_node import ControllerNode, controller_name_param
 from cdpr_ros.policy.controller import PolicyController
-from cdpr_ros.policy.file_format import manifest_path
+from cdpr_ros.policy.file_format import RUNTIMES, manifest_path
 from cdpr_ros.rl.manifest import PolicyError
 from cdpr_ros.ros.params import Param, ParameterTable
 from cdpr_ros.ros.runner import run_node
@@ -43,6 +43,10 @@ PARAMETERS = CONTROLLER_PARAMETERS + ParameterTable(
     Param("trusted_manifest", "",
           "a manifest.json (or its folder) whose listed exports may be loaded besides the "
           "package's policies/manifest.json ('' = the package's only)", read_only=True),
+    Param("runtime", "numpy",
+          "what runs the network: numpy on the export's weights, or onnxruntime on its ONNX "
+          "file (both listed with their sha256; neither imports torch or SB3)",
+          choices=RUNTIMES, read_only=True),
     Param("strict_rate", False,
           "refuse a control_rate whose period differs from the policy's trained dt (a policy "
           "trained at several rates takes any); false: warn"),
@@ -71,8 +75,7 @@ class PolicyControllerNode(ControllerNode):
         except PolicyError as exc:
             raise ValueError(f"trusted_manifest: {exc}") from exc
         try:
-            self._policy = PolicyController.from_file(self.robot, self.values["policy"],
-                                                      self.trusted)
+            self._policy = self._load(self.values["policy"])
         except PolicyError as exc:
             raise ValueError(f"policy: {exc}") from exc
         self.rate_warning: str | None = rate_mismatch(self.values["control_rate"], self._policy)
@@ -89,6 +92,10 @@ class PolicyControllerNode(ControllerNode):
             self.get_logger().warning(self.rate_warning)
         self.start()
 
+    def _load(self, name_or_path: str) -> PolicyController:
+        return PolicyController.from_file(self.robot, name_or_path, self.trusted,
+                                          self.values["runtime"])
+
     @property
     def controller(self) -> PolicyController:
         return self._policy
@@ -98,7 +105,8 @@ class PolicyControllerNode(ControllerNode):
 
     def diagnostic_values(self) -> dict[str, Any]:
         config = self._policy.config
-        return {"policy": self._policy.name, "trained_dt_s": f"{config.dt:g}",
+        return {"policy": self._policy.name, "runtime": self.values["runtime"],
+                "trained_dt_s": f"{config.dt:g}",
                 "multi_rate": config.dt_obs, "strict_rate": self.values["strict_rate"]}
 
     def change_error(self, changes: dict[str, Any], values: dict[str, Any]) -> str | None:
@@ -106,7 +114,7 @@ class PolicyControllerNode(ControllerNode):
         if "policy" in changes:
             value = str(changes["policy"])
             try:
-                policy = PolicyController.from_file(self.robot, value, self.trusted)
+                policy = self._load(value)
             except PolicyError as exc:
                 self.get_logger().error(f"refused policy {value!r}, keeping "
                                         f"{self._policy.name!r}: {exc}")
@@ -136,8 +144,7 @@ class PolicyControllerNode(ControllerNode):
     def _switch_policy(self) -> None:
         value = str(self.values["policy"])
         if self._candidate is None or self._candidate[0] != value:  # not the one validated
-            self._candidate = (value, PolicyController.from_file(self.robot, value,
-                                                                 self.trusted))
+            self._candidate = (value, self._load(value))
         new = self._candidate[1]
         self._candidate = None
         follow = self.controller_name == self._policy.name

@@ -156,9 +156,11 @@ class PolicyController:
 
     @classmethod
     def from_file(cls, robot: RobotDescription, name_or_path: str,
-                  trusted_manifest: Path | None = None) -> PolicyController:
-        """From the pickle-free export, listed in the package's or the trusted manifest."""
-        loaded = load_policy_file(name_or_path, trusted_manifest)
+                  trusted_manifest: Path | None = None,
+                  runtime: str = "numpy") -> PolicyController:
+        """From the pickle-free export, listed in the package's or the trusted manifest, run
+        by numpy or (``runtime="onnxruntime"``) from its ONNX file."""
+        loaded = load_policy_file(name_or_path, trusted_manifest, runtime)
         return cls.create(robot, loaded.network, loaded.config, name=loaded.name,
                           base=loaded.spec.get("base"))
 

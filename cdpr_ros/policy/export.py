@@ -21,7 +21,8 @@ from cdpr_ros.rl.manifest import MANIFEST, PolicyError, read_manifest, write_man
 
 
 def export_policy(name: str, directory: Path | None = None) -> dict[str, Any]:
-    """Write ``<name>.npz`` + ``<name>.policy.json`` beside the zip; return the ``export``."""
+    """Write ``<name>.npz``, ``<name>.policy.json`` and ``<name>.onnx`` beside the zip; return
+    the ``export``."""
     directory = policies_dir() if directory is None else directory
     model, entry = load_policy(name, directory)
     fast = FastPolicy(model)
@@ -35,6 +36,8 @@ def export_policy(name: str, directory: Path | None = None) -> dict[str, Any]:
     obs = rng.uniform(space["low"], space["high"], (256, len(space["low"]))).astype(np.float32)
     if not np.array_equal(loaded.network(obs), fast(obs)):
         raise PolicyError(f"policy {name!r}: the export read back differs from the zip")
+    # the ONNX file is checked against the weights when it is loaded (OnnxNetwork)
+    load_policy_file(str(directory / export["spec"]), directory / MANIFEST, "onnxruntime")
     return export
 
 

@@ -4,10 +4,12 @@ Nothing in it runs code when read: the weights are loaded with ``np.load(allow_p
 and the spec is plain JSON (format :data:`FORMAT`): observation and action spaces, the
 observation layout, the network's layers and output head (clip / squash / argmax), the action
 to tension mapping, discrete levels, ``dt`` and the task config. Both files are listed with their
-sha256 under ``export`` in a policy manifest entry::
+sha256 under ``export`` in a policy manifest entry, with the same network as an ONNX graph
+(:mod:`cdpr_ros.policy.onnx_format`, run by onnxruntime when a node asks for it)::
 
     "export": {"spec": "trpo.policy.json", "spec_sha256": "...",
-               "weights": "trpo.npz", "weights_sha256": "..."}
+               "weights": "trpo.npz", "weights_sha256": "...",
+               "onnx": "trpo.onnx", "onnx_sha256": "..."}
 
 Trust: a file is loaded only when it is listed, with matching sha256, in the package's
 ``policies/manifest.json`` or in one trusted manifest named by the caller (a node's read-only
@@ -37,6 +39,10 @@ from cdpr_ros.rl.task import TaskConfig
 
 FORMAT = "cdpr_ros.policy/1"
 SPEC_SUFFIX = ".policy.json"
+ONNX_SUFFIX = ".onnx"
+RUNTIMES = ("numpy", "onnxruntime")
+"""How a loaded policy's network runs: numpy on the weights file, or onnxruntime on the ONNX
+file; both are listed with their sha256, neither imports torch or SB3."""
 MAX_FILE_BYTES = 64 << 20  # a shipped policy is < 1 MB; refuse to read anything absurd
 
 
@@ -115,7 +121,10 @@ def policy_spec(name: str, network: PolicyNetwork, entry: Mapping[str, Any],
 
 def write_policy_files(directory: Path, name: str, network: PolicyNetwork,
                        entry: Mapping[str, Any]) -> dict[str, str]:
-    """Write ``<name>.npz`` and ``<name>.policy.json``; return the manifest's ``export``."""
+    """Write ``<name>.npz``, ``<name>.policy.json`` and ``<name>.onnx`` (the same network as an
+    ONNX graph, :mod:`cdpr_ros.policy.onnx_format`); return the manifest's ``export``."""
+    from cdpr_ros.policy.onnx_format import network_to_onnx
+
     weights = f"{name}.npz"
     arrays: dict[str, np.ndarray] = {}
     for i, (w, b) in enumerate(network.layers):
@@ -124,8 +133,11 @@ def write_policy_files(directory: Path, name: str, network: PolicyNetwork,
     spec = policy_spec(name, network, entry, weights)
     spec_file = f"{name}{SPEC_SUFFIX}"
     (directory / spec_file).write_text(json.dumps(spec, indent=2, sort_keys=True) + "\n")
+    graph = f"{name}{ONNX_SUFFIX}"
+    (directory / graph).write_bytes(network_to_onnx(network, name))
     return {"spec": spec_file, "spec_sha256": _sha256((directory / spec_file).read_bytes()),
-            "weights": weights, "weights_sha256": _sha256((directory / weights).read_bytes())}
+            "weights": weights, "weights_sha256": _sha256((directory / weights).read_bytes()),
+            "onnx": graph, "onnx_sha256": _sha256((directory / graph).read_bytes())}
 
 
 # ------------------------------------------------------------------------------ trust
@@ -177,7 +189,7 @@ def resolve_policy_file(name_or_path: str, manifests: list[Path]) -> tuple[Path,
         raise PolicyError(f"{text}: an SB3 zip unpickles code when loaded and is never loaded "
                           f"by a node (it is for training and offline evaluation); give a "
                           f"policy name or an exported {SPEC_SUFFIX} listed in {where}")
-    if "/" in text or text.endswith((SPEC_SUFFIX, ".npz", ".json")):
+    if "/" in text or text.endswith((SPEC_SUFFIX, ".npz", ".json", ONNX_SUFFIX)):
         target = Path(text).resolve()
         for manifest in manifests:
             for name, entry in _policies(manifest).items():
@@ -185,7 +197,7 @@ def resolve_policy_file(name_or_path: str, manifests: list[Path]) -> tuple[Path,
                 if export is None:
                     continue
                 listed = {(manifest.parent / str(export.get(k, ""))).resolve()
-                          for k in ("spec", "weights")}
+                          for k in ("spec", "weights", "onnx") if export.get(k)}
                 if target in listed:
                     return manifest, name, dict(entry)
         raise PolicyError(f"{text} is not listed in {where}: only files listed there (with "
@@ -289,8 +301,12 @@ def _check_spec(spec: Any, entry: Mapping[str, Any], network: PolicyNetwork,
     return None
 
 
-def load_policy_file(name_or_path: str, trusted: Path | str | None = None) -> PolicyFile:
-    """Resolve, verify (sha256 of both files, spec against the manifest) and load a policy."""
+def load_policy_file(name_or_path: str, trusted: Path | str | None = None,
+                     runtime: str = "numpy") -> PolicyFile:
+    """Resolve, verify (sha256 of every file read, spec against the manifest) and load a
+    policy; ``runtime`` (:data:`RUNTIMES`) ``onnxruntime`` runs it from its ONNX file."""
+    if runtime not in RUNTIMES:
+        raise PolicyError(f"runtime must be one of {', '.join(RUNTIMES)}, got {runtime!r}")
     manifest, name, entry = resolve_policy_file(name_or_path, trusted_manifests(trusted))
     export = _export(entry) or {}
     spec_path, spec_bytes = _read_listed(manifest, export, "spec")
@@ -312,4 +328,12 @@ def load_policy_file(name_or_path: str, trusted: Path | str | None = None) -> Po
     reason = _check_spec(spec, entry, network, config)
     if reason is not None:
         raise PolicyError(f"{spec_path}: {reason}")
+    if runtime == "onnxruntime":
+        if not export.get("onnx"):
+            raise PolicyError(f"policy {name!r} in {manifest} has no ONNX export (run: "
+                              f"cdpr-train export {name})")
+        from cdpr_ros.policy.onnx_format import OnnxNetwork
+
+        graph_path, graph = _read_listed(manifest, export, "onnx")
+        network = OnnxNetwork(network, graph, str(graph_path))
     return PolicyFile(name, network, config, spec, spec_path, manifest)
