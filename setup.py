@@ -20,7 +20,8 @@ setup(
          sorted(glob('config/*.yaml') + glob('config/*.xml'))),
         ('share/' + package_name + '/config/train', sorted(glob('config/train/*.yaml'))),
         ('share/' + package_name + '/policies',
-         sorted(glob('policies/*.zip') + glob('policies/*.json') + glob('policies/*.npz'))),
+         sorted(glob('policies/*.zip') + glob('policies/*.json') + glob('policies/*.npz')
+                + glob('policies/*.onnx'))),
         ('share/' + package_name + '/launch', sorted(glob('launch/*.launch.py'))),
     ],
     install_requires=['setuptools'],

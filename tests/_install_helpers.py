@@ -32,7 +32,8 @@ def console_scripts(repo: Path = REPO) -> dict[str, str]:
 def shipped_data(repo: Path = REPO) -> list[str]:
     """Files the install must put under share/cdpr_ros, relative to it (checkout layout)."""
     out = ['package.xml', 'LICENSE']
-    for folder, patterns in (('config', ('*.yaml',)), ('policies', ('*.zip', '*.json')),
+    for folder, patterns in (('config', ('*.yaml',)),
+                             ('policies', ('*.zip', '*.json', '*.npz', '*.onnx')),
                              ('launch', ('*.launch.py',))):
         for pattern in patterns:
             out += [str(p.relative_to(repo)) for p in (repo / folder).rglob(pattern)]
