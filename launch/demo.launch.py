@@ -50,8 +50,9 @@ def generate_launch_description() -> LaunchDescription:
                               description="bag folder ('': rosbag2_<date-time> in the cwd)"),
         Node(package=PACKAGE, executable='bag_recorder', output='screen',
              condition=IfCondition(LaunchConfiguration('record')),
-             parameters=[{'topics': recorded, 'storage': 'mcap', 'output': ParameterValue(
-                 LaunchConfiguration('bag'), value_type=str)}]),
+             parameters=[{'topics': recorded, 'storage': 'mcap', 'repeat_transient_local': True,
+                          'output': ParameterValue(LaunchConfiguration('bag'),
+                                                   value_type=str)}]),
         Node(package=PACKAGE, executable='sim_node', output='screen',
              condition=IfCondition(EqualsSubstitution(robot, 'sim')),
              parameters=[params_file]),

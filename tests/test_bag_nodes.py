@@ -357,6 +357,48 @@ def test_recorder_sqlite3_zstd_regex_services(ros, tmp_path, ros_env):
     assert sorted(rows) == sorted(got["/bagtest2/a"] + got["/bagtest2/b"])
 
 
+def test_recorder_excludes_and_repeats_transient_local_topics(ros, tmp_path, ros_env):
+    """exclude wins over regex; with repeat_transient_local a latched topic, published once
+    before the recording started, is in every split (each split file plays on its own)."""
+    out = tmp_path / "tl_bag"
+    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    mode = ros.create_publisher(String, "/bagtest4/mode", latched)
+    data = ros.create_publisher(String, "/bagtest4/data", RELIABLE)
+    noisy = ros.create_publisher(String, "/bagtest4/noisy", RELIABLE)
+    mode.publish(String(data="auto"))
+    proc = start("bag_recorder", ros_env, {
+        "regex": "/bagtest4/.*", "exclude": "/bagtest4/nois.*", "output": out,
+        "max_bag_duration": 0.5, "repeat_transient_local": True})
+    try:
+        wait_subscribed([mode, data], proc)
+        for i in range(100):  # 2 s: four splits or more
+            data.publish(String(data=f"d{i}"))
+            noisy.publish(String(data="not recorded"))
+            time.sleep(0.02)
+        finish_publishing()
+        log = stop(proc, signal.SIGINT)
+    finally:
+        for pub in (mode, data, noisy):
+            ros.destroy_publisher(pub)
+        if proc.poll() is None:
+            stop(proc, signal.SIGKILL)
+    assert proc.returncode == 0 and "Traceback" not in log, log
+    assert "/bagtest4/mode [std_msgs/msg/String] (repeated in every split)" in log
+    files = sorted(out.glob("*.mcap"))
+    assert len(files) >= 3, files
+    for path in files:
+        with Reader(path) as reader:
+            assert {c.topic for c in reader.connections} == {"/bagtest4/mode", "/bagtest4/data"}
+            modes = [deserialize_message(raw, String).data
+                     for conn, _, raw in reader.messages() if conn.topic == "/bagtest4/mode"]
+        assert modes == ["auto"], (path.name, modes)
+    with Reader(out) as reader:
+        got = [deserialize_message(raw, String).data for conn, _, raw in reader.messages()
+               if conn.topic == "/bagtest4/data"]
+    assert got == [f"d{i}" for i in range(100)]
+
+
 # Publishes String "<i> <monotonic send time>" at 50 Hz on /bagtest3/s once the recorder is
 # subscribed, for 2.3 s; prints "done <count> <time>" and waits for SIGINT.
 KILL_PUBLISHER = """

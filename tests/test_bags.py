@@ -497,6 +497,52 @@ def test_topic_selection():
     assert sel.describe() == "regex '/cdpr/.*', /_hidden/listed /a"
     with pytest.raises(BagError, match=r"invalid regex '\('"):
         TopicSelection.of([], "(", False)
+    no_markers = TopicSelection.of(["/cdpr/markers", "/a"], "/cdpr/.*", True, "/cdpr/mark.*")
+    assert not no_markers.wants("/cdpr/markers") and not no_markers.wants("/cdpr/marker_x")
+    assert no_markers.wants("/cdpr/state") and no_markers.wants("/a")
+    assert no_markers.wants("/other")  # all:=true still takes the rest
+    assert no_markers.describe().endswith("excluding '/cdpr/mark.*'")
+    with pytest.raises(BagError, match=r"invalid regex '\['"):
+        TopicSelection.of([], "", True, "[")
+
+
+def test_repeated_topics_start_every_later_split_at_its_edge(tmp_path):
+    defs = MessageDefinitions()
+    store = defs.typestore
+    text, rihs01 = defs.get(STATE)
+    latched_def = defs.get("std_msgs/msg/String")
+    writer = BagWriter(tmp_path / "b", storage="mcap", max_duration_ns=100)
+    writer.add_topic(TopicSpec("/state", STATE, text, rihs01))
+    writer.add_topic(TopicSpec("/mode", "std_msgs/msg/String", *latched_def), repeat=True)
+    mode = bytes(store.serialize_cdr(store.types["std_msgs/msg/String"](data="auto"),
+                                     "std_msgs/msg/String"))
+    writer.write("/mode", 1_000, mode)
+    for i in range(30):  # three splits of 100 ns of states
+        raw = bytes(store.serialize_cdr(state_message(store, i), STATE))
+        writer.write("/state", 1_000 + 10 * i, raw)
+    writer.close()
+    files = sorted((tmp_path / "b").glob("*.mcap"))
+    assert len(files) == 3
+    edges, previous_end = [], None
+    for path in files:  # each split has the mode, the later ones stamped at the split edge
+        with Reader(path) as reader:
+            stamps = [(c.topic, t) for c, t, _ in reader.messages()]
+            assert [raw for c, _, raw in reader.messages() if c.topic == "/mode"] == [mode]
+        assert stamps == sorted(stamps, key=lambda x: x[1])
+        edges.append(next(t for topic, t in stamps if topic == "/mode"))
+        if previous_end is not None:
+            assert edges[-1] == previous_end
+        previous_end = max(t for _, t in stamps)
+    assert edges[0] == 1_000 and edges[1] < edges[2]
+    with Reader(tmp_path / "b") as reader:
+        assert reader.message_count == 31 + 2 == writer.message_count
+    empty_tail = BagWriter(tmp_path / "c", storage="mcap")  # a split of repeats only is dropped
+    empty_tail.add_topic(TopicSpec("/mode", "std_msgs/msg/String", *latched_def), repeat=True)
+    empty_tail.write("/mode", 5, mode)
+    empty_tail.split()
+    empty_tail.close()
+    assert [p.name for p in sorted((tmp_path / "c").glob("*.mcap"))] == ["c_0.mcap"]
+    assert empty_tail.message_count == 1
 
 
 def test_parse_remap():

@@ -119,6 +119,12 @@ def check_bag(run: Path, summary: dict, out: str) -> None:
                            "/cdpr/active_controller", "/cdpr/pid/cable_forces",
                            "/cdpr/ppo_residual/cable_forces"}
     assert stored == sum(counts.values())
+    splits = sorted(bag.glob("*.mcap"))
+    assert len(splits) >= 3, splits  # 10 s splits
+    for split in splits:  # repeat_transient_local: each split has the latched topics
+        with Reader(split) as reader:
+            latched = {t for t, info in reader.topics.items() if info.msgcount}
+        assert {"/cdpr/setpoint", "/cdpr/active_controller"} <= latched, (split.name, latched)
     assert counts["/cdpr/state"] > 1000  # 100 Hz over the run
     # every command of the scored segments, and those of the moves and the set-up
     assert counts["/cdpr/cable_forces"] >= sum(s["commands"] for s in summary["segments"])

@@ -35,24 +35,29 @@ def compile_regex(pattern: str) -> re.Pattern[str] | None:
 @dataclass(frozen=True)
 class TopicSelection:
     """What a recorder takes: these names (hidden ones too), names matching ``regex``
-    (re.fullmatch), or ``all`` topics; hidden names only when listed."""
+    (re.fullmatch), or ``all`` topics; hidden names only when listed; never a name matching
+    ``exclude`` (re.fullmatch)."""
 
     topics: frozenset[str] = frozenset()
     regex: re.Pattern[str] | None = None
     all: bool = False
+    exclude: re.Pattern[str] | None = None
 
     @classmethod
-    def of(cls, topics: Iterable[str], regex: str, all_topics: bool) -> TopicSelection:
+    def of(cls, topics: Iterable[str], regex: str, all_topics: bool,
+           exclude: str = "") -> TopicSelection:
         """From the recorder's parameters (relative names taken from '/'); BagError for a bad
         regex."""
         return cls(frozenset(absolute_topic(t) for t in topics), compile_regex(regex),
-                   all_topics)
+                   all_topics, compile_regex(exclude))
 
     @property
     def empty(self) -> bool:
         return not (self.topics or self.regex or self.all)
 
     def wants(self, topic: str) -> bool:
+        if self.exclude is not None and self.exclude.fullmatch(topic):
+            return False
         if topic in self.topics:
             return True
         if is_hidden_topic(topic):
@@ -64,7 +69,8 @@ class TopicSelection:
         return ", ".join(filter(None, [
             "all topics" if self.all else "",
             f"regex {self.regex.pattern!r}" if self.regex else "",
-            " ".join(sorted(self.topics))]))
+            " ".join(sorted(self.topics)),
+            f"excluding {self.exclude.pattern!r}" if self.exclude else ""]))
 
 
 def parse_remap(rules: Sequence[str], name_error: NameCheck | None = None) -> dict[str, str]:

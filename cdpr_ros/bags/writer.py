@@ -40,6 +40,11 @@ class BagWriter:
     to list every closed split. So at any moment the folder is a complete, readable bag of all
     closed splits; a kill -9 loses only the split being written (rosbags writes the MCAP index,
     the sqlite3 commit and the metadata only on close).
+
+    A topic added with ``repeat=True`` (a transient-local one, ``--repeat-transient-local``)
+    has its last message written again at the start of every later split, stamped at the split
+    edge (the last stamp written before it), so that each split file is complete on its own
+    (a latched setpoint, a mode) and the bag's stamps stay in order.
     """
 
     def __init__(self, path: str | Path, *, storage: str = "mcap", compression: str = "none",
@@ -68,6 +73,9 @@ class BagWriter:
         self._split_first: int | None = None
         self._split_count = 0
         self._split_bytes = 0
+        self._split_repeats = 0
+        self._repeated: dict[str, bytes | None] = {}  # topic -> its last message
+        self._last_stamp: int | None = None
         try:
             self.path.mkdir(parents=True)
         except OSError as exc:
@@ -82,11 +90,14 @@ class BagWriter:
     def split_index(self) -> int:
         return self._index
 
-    def add_topic(self, spec: TopicSpec) -> None:
-        """Record ``spec.topic`` from now on (in this split and every later one)."""
+    def add_topic(self, spec: TopicSpec, repeat: bool = False) -> None:
+        """Record ``spec.topic`` from now on (in this split and every later one); ``repeat``:
+        its last message starts every later split too (class docstring)."""
         if spec.topic in self.topics:
             raise BagError(f"topic {spec.topic} is already recorded")
         self.topics[spec.topic] = spec
+        if repeat:
+            self._repeated[spec.topic] = None
         self._add_connection(spec)
 
     def write(self, topic: str, stamp: int, data: bytes) -> Path | None:
@@ -101,6 +112,9 @@ class BagWriter:
             raise BagError(f"cannot write to {self.path}: {oneline(exc)}") from None
         self.message_count += 1
         self._split_count += 1
+        self._last_stamp = stamp if self._last_stamp is None else max(self._last_stamp, stamp)
+        if topic in self._repeated:
+            self._repeated[topic] = data
         self._split_bytes += len(data)
         if self._split_first is None:
             self._split_first = stamp
@@ -118,7 +132,21 @@ class BagWriter:
         closed = self._close_split()
         self._index += 1
         self._open_split()
+        self._write_repeats()
         return closed
+
+    def _write_repeats(self) -> None:
+        """The repeated topics' last messages, at the start of the split just opened. They do
+        not start its duration nor keep it from being dropped when nothing else comes."""
+        assert self._writer is not None
+        for topic, data in self._repeated.items():
+            if data is None or self._last_stamp is None:
+                continue
+            try:
+                self._writer.write(self._conns[topic], self._last_stamp, data)
+            except Exception as exc:
+                raise BagError(f"cannot write to {self.path}: {oneline(exc)}") from None
+            self._split_repeats += 1
 
     def close(self) -> None:
         """Close the open split; an empty trailing split is dropped unless it is the only one."""
@@ -156,6 +184,7 @@ class BagWriter:
         self._split_first = None
         self._split_count = 0
         self._split_bytes = 0
+        self._split_repeats = 0
         for spec in self.topics.values():
             self._add_connection(spec)
 
@@ -185,6 +214,7 @@ class BagWriter:
         except Exception as exc:
             raise BagError(f"cannot close split of {self.path}: {oneline(exc)}") from None
         self.closed_files.append(dest)
+        self.message_count += self._split_repeats
         return dest
 
     def _merge(self, info: dict[str, Any]) -> dict[str, Any]:

@@ -57,6 +57,11 @@ PARAMETERS = ParameterTable(
           "time splits); a kill -9 loses at most this much", unit="s", low=0.0, high=86400.0),
     Param("max_bag_size", 0, "message data per split (0: no size splits)", unit="bytes",
           low=0, high=2**62),
+    Param("exclude", "", "do not record topics whose full name matches this regex "
+          "(re.fullmatch; wins over topics, regex and all)", read_only=True),
+    Param("repeat_transient_local", False, "write the last message of each transient-local "
+          "topic again at the start of every split, stamped at the split edge (as ros2 bag "
+          "record --repeat-transient-local): each split plays on its own", read_only=True),
     Param("discovery_period", 0.1, "time between polls of the ROS graph for new topics and "
           "publishers", unit="s", low=0.01, high=60.0, read_only=True),
 ) + SCHEDULING
@@ -65,11 +70,12 @@ PARAMETERS = ParameterTable(
 def validate(changes: dict[str, Any], values: dict[str, Any]) -> str | None:
     """What the table cannot check: the regex compiles, topic names are valid, and there is
     something to record (reason named by parameter, or None)."""
-    if "regex" in changes:
-        try:
-            compile_regex(changes["regex"])
-        except BagError as exc:
-            return f"regex: {exc}"
+    for name in ("regex", "exclude"):
+        if name in changes:
+            try:
+                compile_regex(changes[name])
+            except BagError as exc:
+                return f"{name}: {exc}"
     if "topics" in changes and (reason := topic_names_error(changes["topics"])):
         return f"topics: {reason}"
     if {"topics", "regex", "all"} & changes.keys() and not (
@@ -86,7 +92,9 @@ class BagRecorder(Node):
         self._writer: BagWriter | None = None
         values = PARAMETERS.declare(self, validate=validate)
         PARAMETERS.bind(self, validate=validate, apply=self._apply)
-        self._selection = TopicSelection.of(values["topics"], values["regex"], values["all"])
+        self._selection = TopicSelection.of(values["topics"], values["regex"], values["all"],
+                                            values["exclude"])
+        self._repeat = bool(values["repeat_transient_local"])
         self._paused = bool(values["paused"])
         output = values["output"] or datetime.now().strftime("rosbag2_%Y_%m_%d-%H_%M_%S")
         self._defs = MessageDefinitions()
@@ -146,11 +154,14 @@ class BagRecorder(Node):
             return
         qos = [qos_from_profile(p) for p in offered]
         assert self._writer is not None
-        self._writer.add_topic(TopicSpec(topic, msgtype, msgdef, rihs01, tuple(qos)))
+        recording = _recording_qos(offered)
+        repeat = self._repeat and recording.durability == DurabilityPolicy.TRANSIENT_LOCAL
+        self._writer.add_topic(TopicSpec(topic, msgtype, msgdef, rihs01, tuple(qos)), repeat)
         self._subs[topic] = self.create_subscription(
-            msg_class, topic, lambda data, t=topic: self._on_message(t, data),
-            _recording_qos(offered), raw=True)
-        self.get_logger().info(f"subscribed to {topic} [{msgtype}]")
+            msg_class, topic, lambda data, t=topic: self._on_message(t, data), recording,
+            raw=True)
+        self.get_logger().info(f"subscribed to {topic} [{msgtype}]"
+                               f"{' (repeated in every split)' if repeat else ''}")
 
     def _skip(self, topic: str, why: str) -> None:
         self._skipped.add(topic)

@@ -214,7 +214,8 @@ def run(out: Path, policy: str = "ppo_residual", duration: float = 60.0,
         # first in, last out: Graph stops in reverse order (SIGINT first), so the recorder
         # closes its bag once every other node has stopped
         recorder = graph.add(NodeProcess("bag_recorder", log_dir=out / "logs", params={
-            "topics": recorded_topics(policy), "output": str(bag), "storage": "mcap"}))
+            "topics": recorded_topics(policy), "output": str(bag), "storage": "mcap",
+            "repeat_transient_local": True}))
         for node in robot_side_nodes(robot, **common):
             graph.add(node)
         graph.add(NodeProcess("pid_controller", params={"control_rate": rate}, **common))
