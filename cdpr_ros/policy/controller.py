@@ -1,9 +1,10 @@
 """RL policy controller: a trained policy as a :class:`Controller`.
 
-Two sources, one inference path (:class:`~cdpr_ros.control.network.PolicyNetwork`, numpy):
+Two sources, one inference interface (:class:`~cdpr_ros.control.network.PolicyNetwork`):
 
 - :meth:`PolicyController.from_file`: the pickle-free export
-  (:mod:`cdpr_ros.policy.file_format`), the only one the nodes load;
+  (:mod:`cdpr_ros.policy.file_format`), the only one the nodes load, run by numpy or by
+  onnxruntime on its ONNX file (:mod:`cdpr_ros.policy.onnx_format`);
 - :meth:`PolicyController.from_name`: the stable-baselines3 / sb3-contrib zip, which unpickles
   code and is for training and offline evaluation only. Loading goes through the policy
   manifest (``policies/manifest.json``): a zip whose sha256 or spaces do not match its entry
