@@ -114,7 +114,9 @@ def test_robot_and_controller_on_two_hosts(hosts, ros_env, tmp_path):
             # (a) the circle, tracked over the link
             # the observer must hear the circle from its first setpoint (latched, depth 1: a
             # reader matched late gets a later one only, and the reference's phase is lost)
-            until(lambda: obs.request("count_publishers", topic="/cdpr/setpoint") > 0, 30,
+            # (discovery over the unicast peers: > 30 s once in a full CI run, as for the
+            # service below; the loop itself was already closed)
+            until(lambda: obs.request("count_publishers", topic="/cdpr/setpoint") > 0, 60,
                   "the observer to discover the trajectory publisher")
             time.sleep(0.5)  # discovered, then matched
             # the service across the link: discovery of a service's two endpoints over unicast
