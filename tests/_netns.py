@@ -63,6 +63,22 @@ class Host:
         """Bring this end of the veth link up or down (down: the other end loses carrier)."""
         _ip("-n", self.ns, "link", "set", self.iface, "up" if up else "down")
 
+    def wait_carrier(self, timeout: float = 10.0) -> None:
+        """Wait until this end of the link has carrier (operstate UP), which a veth pair gets
+        ~0.7 s after both ends are set up. Fast DDS leaves out of its whitelist an interface that
+        is not running when a participant starts, and that node then never talks (CI: the
+        trajectory publisher, the lightest node, started first and found no interface)."""
+        end = time.monotonic() + timeout
+        while True:
+            state = subprocess.run(["ip", "-n", self.ns, "-o", "link", "show", self.iface],
+                                   capture_output=True, text=True, timeout=10).stdout
+            if " state UP " in state and "NO-CARRIER" not in state:
+                return
+            if time.monotonic() > end:
+                raise TimeoutError(f"{self.iface} in {self.ns} has no carrier after {timeout} s: "
+                                   f"{state.strip()}")
+            time.sleep(0.05)
+
     def udp_sockets(self) -> list[tuple[str, set[int]]]:
         """``(local address:port, pids)`` of every UDP socket in this namespace (``ss -uanp``)."""
         return udp_sockets(self.prefix)
@@ -104,7 +120,9 @@ def make_hosts() -> tuple[Host, Host]:
             _ip("-n", host.ns, "addr", "add", f"{host.address}/24", "dev", host.iface)
             _ip("-n", host.ns, "link", "set", "lo", "up")
             host.set_link(True)
-    except RuntimeError as exc:
+        for host in (robot, ctl):
+            host.wait_carrier()
+    except (RuntimeError, TimeoutError) as exc:
         remove_hosts((robot, ctl))
         raise NetnsUnavailableError(str(exc)) from exc
     return robot, ctl

@@ -25,7 +25,7 @@ from cdpr_ros.ros.contract import COMMAND_TOPIC, SETPOINT_TOPIC, STATE_TOPIC
 from cdpr_ros.ros.conversions import stamp_to_ns
 
 DEEP = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE)
-OPS = ("set_parameters", "get_parameters", "trigger", "count_publishers")
+OPS = ("set_parameters", "get_parameters", "trigger", "count_publishers", "node_names")
 out_lock = threading.Lock()
 
 
@@ -63,6 +63,8 @@ def serve(client: GraphClient) -> None:
                 args["timeout"] = args.pop("service_timeout")
             if request["op"] == "count_publishers":  # the observer's own view of a topic
                 reply["result"] = client.node.count_publishers(args["topic"])
+            elif request["op"] == "node_names":  # the nodes the observer has discovered
+                reply["result"] = sorted(client.node.get_node_names())
             else:
                 reply["result"] = getattr(client, request["op"])(**args)
         except Exception as exc:  # the test sees the reason

@@ -93,11 +93,16 @@ def test_robot_and_controller_on_two_hosts(hosts, ros_env, tmp_path):
     with Graph() as graph:
         obs = Observer(robot, ros_env, tmp_path / "observer.log")
 
+        def seen() -> str:
+            """What the observer has discovered and where every DDS socket is (on a timeout)."""
+            return (f"the observer sees nodes {obs.request('node_names')}; UDP sockets: "
+                    f"{robot.ns} {robot.udp_sockets()}, {ctl.ns} {ctl.udp_sockets()}")
+
         def until(predicate: Callable[[], object], timeout: float, what: str) -> None:
             def check() -> bool:
                 obs.check_running()
                 return bool(predicate())
-            wait_until(check, timeout, what, graph)
+            wait_until(check, timeout, what, graph, describe=seen)
 
         try:
             sim = node(graph, robot, "sim_node", ros_env, tmp_path, params={
