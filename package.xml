@@ -40,6 +40,7 @@
   <exec_depend>python3-onnx</exec_depend>
   <exec_depend>python3-onnxruntime-pip</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
+  <exec_depend>python3-foxglove-sdk-pip</exec_depend>
   <exec_depend>dynamixel_sdk</exec_depend>
   <exec_depend>python3-qpsolvers-pip</exec_depend>
 

@@ -42,6 +42,7 @@ setup(
             'bag_player = cdpr_ros.nodes.bag_player:main',
             'state_estimator = cdpr_ros.nodes.state_estimator:main',
             'servo_driver = cdpr_ros.nodes.servo_driver:main',
+            'foxglove_bridge = cdpr_ros.nodes.foxglove_bridge:main',
             'cdpr-eval = cdpr_ros.cli.eval:main',
             'cdpr-train = cdpr_ros.cli.train:main',
             'cdpr-bag = cdpr_ros.cli.bag:main',

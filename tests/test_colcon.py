@@ -35,7 +35,7 @@ CONSOLE_SCRIPTS = [
     'sim_node', 'pid_controller', 'model_based_controller', 'policy_controller',
     'trajectory_publisher',
     'command_arbiter', 'bag_recorder', 'bag_player', 'state_estimator', 'servo_driver',
-    'cdpr-eval', 'cdpr-train', 'cdpr-bag',
+    'foxglove_bridge', 'cdpr-eval', 'cdpr-train', 'cdpr-bag',
 ]
 
 
@@ -133,6 +133,7 @@ NODE_ARGS = {  # executable -> extra --ros-args; the rest is each node's default
     'bag_player': ['-p', 'bag:={tmp}/circle_pid', '-p', 'start_paused:=true'],
     'state_estimator': [],
     'servo_driver': [],  # unconfigured until ~/change_state: only its services come up
+    'foxglove_bridge': ['-p', 'port:=0'],  # any free port: the test machine may hold 8765
 }
 CLIS = ['cdpr-eval', 'cdpr-train', 'cdpr-bag']
 COME_UP_S = 120.0  # all of them at once on a loaded 2-core machine; typically 10-20 s

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -35,7 +36,7 @@ def start_demo(out: Path, env: dict[str, str], duration: float, robot: str = "si
     env = dict(env, CDPR_TEST_TAG=tag)
     proc = subprocess.Popen(
         [sys.executable, "-m", "cdpr_ros.cli.demo", "--duration", str(duration), "--out",
-         str(out), "--robot", robot], env=env, stdout=subprocess.PIPE,
+         str(out), "--robot", robot, "--foxglove-port", "0"], env=env, stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT, text=True,
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     return proc, tag
@@ -85,6 +86,8 @@ def test_demo_runs_and_reports(sim_demo):
     assert summary["robot_side"] == "sim"
     assert (run / "tracking.png").stat().st_size > 20_000
     assert "| pid " in out and "gaps" in out
+    assert re.search(r"live view: open https://app\.foxglove\.dev/\?ds=foxglove-websocket&"
+                     r"ds\.url=ws://127\.0\.0\.1:\d+ ", out), out
     assert processes_tagged(tag) == []
     check_bag(run, summary, out)
 

@@ -27,6 +27,7 @@ NODE_MODULES = {
     "bag_player": "cdpr_ros.nodes.bag_player",
     "state_estimator": "cdpr_ros.nodes.state_estimator",
     "servo_driver": "cdpr_ros.nodes.servo_driver",
+    "foxglove_bridge": "cdpr_ros.nodes.foxglove_bridge",
 }
 BLOCK = re.compile(r"(<!-- parameters: (\w+) -->\n).*?(<!-- end parameters -->)", re.S)
 

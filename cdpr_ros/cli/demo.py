@@ -1,6 +1,7 @@
 """``make demo``: the whole simulated graph as separate processes, one run, one report.
 
-Starts sim_node, pid_controller, policy_controller, trajectory_publisher and command_arbiter
+Starts sim_node, pid_controller, policy_controller, trajectory_publisher, command_arbiter and
+foxglove_bridge (the live view; its URL is printed)
 (installed executables, ``config/demo.yaml``), then drives segments through ROS parameters:
 PID on the circle, a runtime swap to the RL policy on the circle, then PID on a spiral.
 A bag_recorder, started first and stopped last, records the run into ``<out>/bag`` (MCAP).
@@ -33,6 +34,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--robot", choices=ROBOT_SIDES, default="sim",
                         help="robot side: sim (sim_node) or servo (servo_driver over the bus "
                         "in config/demo.yaml + state_estimator)")
+    parser.add_argument("--foxglove-port", type=int, default=8765,
+                        help="foxglove_bridge's WebSocket port on 127.0.0.1 (0: any free "
+                        "port, -1: no bridge)")
     return parser
 
 
@@ -40,7 +44,8 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     signal.signal(signal.SIGTERM, _interrupt)
     try:
-        return run(Path(args.out), args.policy, args.duration, args.rate, args.robot)
+        return run(Path(args.out), args.policy, args.duration, args.rate, args.robot,
+                   args.foxglove_port)
     except KeyboardInterrupt:
         print("\ninterrupted: all nodes stopped", file=sys.stderr)
         return 130

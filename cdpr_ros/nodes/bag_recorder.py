@@ -16,7 +16,7 @@ from typing import Any
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy
 from rclpy.subscription import Subscription
 from std_srvs.srv import Trigger
 
@@ -32,6 +32,7 @@ from cdpr_ros.bags import (
     import_message_class,
     qos_from_profile,
 )
+from cdpr_ros.ros.contract import adapted_qos
 from cdpr_ros.ros.params import Param, ParameterTable, topic_names_error
 from cdpr_ros.ros.runner import run_node
 from cdpr_ros.ros.scheduling import SCHEDULING
@@ -154,7 +155,7 @@ class BagRecorder(Node):
             return
         qos = [qos_from_profile(p) for p in offered]
         assert self._writer is not None
-        recording = _recording_qos(offered)
+        recording = adapted_qos(offered, SUBSCRIPTION_DEPTH)
         repeat = self._repeat and recording.durability == DurabilityPolicy.TRANSIENT_LOCAL
         self._writer.add_topic(TopicSpec(topic, msgtype, msgdef, rihs01, tuple(qos)), repeat)
         self._subs[topic] = self.create_subscription(
@@ -212,16 +213,6 @@ class BagRecorder(Node):
         print(f"[bag_recorder] wrote {writer.path}: {writer.message_count} messages in "
               f"{len(writer.closed_files)} file(s) ({time.monotonic() - started:.2f} s to close)",
               file=sys.stderr)
-
-
-def _recording_qos(offered: list[Any]) -> QoSProfile:
-    """rosbag2's adaptation: reliable / transient-local only if every publisher offers it."""
-    reliable = all(p.reliability == ReliabilityPolicy.RELIABLE for p in offered)
-    latched = all(p.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in offered)
-    return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST, depth=SUBSCRIPTION_DEPTH,
-        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
 
 
 def main() -> int:

@@ -15,6 +15,7 @@ left running.
 from __future__ import annotations
 
 import json
+import re
 import shutil
 import sys
 import time
@@ -184,11 +185,19 @@ def plot(path: Path, rows: list[dict]) -> None:
     plt.close(fig)
 
 
+def bridge_url(log: Path | None) -> str | None:
+    """The WebSocket URL foxglove_bridge logged on start, once it has."""
+    if log is None or not log.is_file():
+        return None
+    found = re.search(r"Foxglove WebSocket on (ws://\S+);", log.read_text(errors="replace"))
+    return found.group(1) if found else None
+
+
 def run(out: Path, policy: str = "ppo_residual", duration: float = 60.0,
-        rate: float = 10.0, robot: str = "sim") -> int:
+        rate: float = 10.0, robot: str = "sim", foxglove_port: int = 8765) -> int:
     """One demo run into ``out``: about ``duration`` s of segments (``policy`` for the swap,
-    controllers at ``rate`` Hz, the robot side ``robot``: sim or servo); prints the report and
-    returns 0."""
+    controllers at ``rate`` Hz, the robot side ``robot``: sim or servo, foxglove_bridge on
+    ``foxglove_port``: 0 any free port, -1 none); prints the report and returns 0."""
     from cdpr_msgs.msg import CableForces, EndEffectorState, TrajectorySetpoint
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -226,6 +235,10 @@ def run(out: Path, policy: str = "ppo_residual", duration: float = 60.0,
         graph.add(NodeProcess("trajectory_publisher", **common))
         graph.add(NodeProcess("command_arbiter",
                               params={"controllers": ["pid", policy]}, **common))
+        bridge = None
+        if foxglove_port >= 0:
+            bridge = graph.add(NodeProcess("foxglove_bridge", log_dir=out / "logs",
+                                           params={"port": foxglove_port}))
         wait_until(lambda: len(commands) > 5 and len(states_raw) > 5, 60, "the graph to come up",
                    graph)
         # Start a segment only once every controller has discovered the trajectory_publisher
@@ -244,6 +257,13 @@ def run(out: Path, policy: str = "ppo_residual", duration: float = 60.0,
         side = "sim_node" if robot == "sim" else "servo_driver + state_estimator"
         print(f"graph up: {side}, pid_controller, policy_controller "
               f"({policy}), trajectory_publisher, command_arbiter; recording {bag}")
+        if bridge is not None:
+            wait_until(lambda: bridge_url(bridge.log_path) is not None, 30,
+                       "foxglove_bridge's URL in its log", graph)
+            url = bridge_url(bridge.log_path)
+            print(f"live view: open https://app.foxglove.dev/?ds=foxglove-websocket&ds.url={url}"
+                  f" (or Foxglove desktop: Open connection, Foxglove WebSocket, {url}); "
+                  f"3D panel topic /cdpr/scene")
         starts: list[int] = []
         ends: list[float] = []
         settle = 2.0

@@ -214,6 +214,14 @@ class GraphClient:
         result = self._call(client, GetParameters.Request(names=list(names)), timeout)
         return [parameter_value_to_python(v) for v in result.values]
 
+    def list_parameters(self, node: str, timeout: float = 10.0) -> list[str]:
+        """The names of every parameter ``node`` has (its ListParameters service)."""
+        from rcl_interfaces.srv import ListParameters
+
+        client = self._client(ListParameters, f"{node}/list_parameters", timeout)
+        result = self._call(client, ListParameters.Request(), timeout)
+        return list(result.result.names)
+
     def trigger(self, service: str, timeout: float = 10.0) -> tuple[bool, str]:
         from std_srvs.srv import Trigger  # type: ignore[import-untyped]
 

@@ -5,6 +5,9 @@ Topic names are relative, so a namespace or a remapping moves the whole graph.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from typing import Any
+
 from rclpy.qos import (
     DurabilityPolicy,
     HistoryPolicy,
@@ -46,3 +49,15 @@ CABLE_STATES_TOPIC = "cdpr/cable_states"
 CABLE_STATES_QOS = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE,
                               history=HistoryPolicy.KEEP_LAST,
                               durability=DurabilityPolicy.VOLATILE)
+
+
+def adapted_qos(offered: Sequence[Any], depth: int) -> QoSProfile:
+    """A subscription's QoS for a topic others publish (rosbag2's adaptation, used by the bag
+    recorder and the Foxglove bridge): reliable / transient-local only if every publisher in
+    ``offered`` (their QoS profiles) offers it, so it matches them all; keep-last ``depth``."""
+    reliable = all(p.reliability == ReliabilityPolicy.RELIABLE for p in offered)
+    latched = all(p.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in offered)
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=depth,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
