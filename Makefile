@@ -11,7 +11,7 @@ PYTHON ?= python3
 VENV ?= .venv
 VPY := $(VENV)/bin/python
 REQS := requirements/base.txt requirements/build.txt requirements/test.txt
-MSG_SRCS := $(wildcard msg_defs/msg/*.msg) msg_defs/CMakeLists.txt msg_defs/package.xml \
+MSG_SRCS := $(wildcard msg_defs/msg/*.msg) $(wildcard msg_defs/srv/*.srv) msg_defs/CMakeLists.txt msg_defs/package.xml \
             tools/build_msgs.sh tools/fix_wheel_cmake.py
 LINT_PATHS := $(wildcard cdpr_ros sim_node tests tools bench launch) setup.py
 

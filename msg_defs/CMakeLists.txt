@@ -11,6 +11,9 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/CableForces.msg"
   "msg/EndEffectorState.msg"
   "msg/TrajectorySetpoint.msg"
+  "srv/Burst.srv"
+  "srv/PlayNext.srv"
+  "srv/Seek.srv"
   DEPENDENCIES builtin_interfaces geometry_msgs std_msgs
 )
 

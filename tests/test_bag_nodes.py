@@ -720,3 +720,153 @@ def test_bad_input_is_one_line_and_exit_1(tmp_path, ros_env):
         assert proc.returncode == 1, (what, out)
         assert len(lines) == 1 and what in lines[0] and "error" in lines[0], (what, out)
     assert not (tmp_path / "new").exists() and not (tmp_path / "n2").exists()
+
+
+# ---- player controls: seek, burst, play_next; several bags; regex, exclude, delay, until -------
+
+def string_bag(path: Path, topics: dict[str, list[int]], storage: str = "mcap",
+               max_duration_ns: int = 0) -> dict[str, list[tuple[int, bytes]]]:
+    """A bag of std_msgs/String messages at the given stamps per topic ('<topic> <i>' each);
+    the (stamp, bytes) written per topic."""
+    defs = MessageDefinitions()
+    text, rihs01 = defs.get("std_msgs/msg/String")
+    store = defs.typestore
+    writer = BagWriter(path, storage=storage, max_duration_ns=max_duration_ns)
+    for topic in topics:
+        writer.add_topic(TopicSpec(topic, "std_msgs/msg/String", text, rihs01))
+    written: dict[str, list[tuple[int, bytes]]] = {t: [] for t in topics}
+    for stamp, topic, i in sorted((s, t, i) for t, stamps in topics.items()
+                                  for i, s in enumerate(stamps)):
+        raw = bytes(store.serialize_cdr(store.types["std_msgs/msg/String"](f"{topic} {i}"),
+                                        "std_msgs/msg/String"))
+        writer.write(topic, stamp, raw)
+        written[topic].append((stamp, raw))
+    writer.close()
+    return written
+
+
+def call(node, srv_type, name: str, request) -> Any:
+    client = node.create_client(srv_type, name)
+    try:
+        assert client.wait_for_service(timeout_sec=10.0), f"no service {name}"
+        future = client.call_async(request)
+        wait_until(future.done, 15.0, f"reply of {name}")
+        return future.result()
+    finally:
+        node.destroy_client(client)
+
+
+def test_player_seek_burst_and_play_next_while_paused(ros, ros_env, tmp_path):
+    from cdpr_msgs.srv import Burst, PlayNext, Seek
+
+    t0 = 3_000_000_000
+    stamps = [t0 + i * 100_000_000 for i in range(20)]
+    string_bag(tmp_path / "ctl", {"/ctl/s": stamps})
+    sink = Sink(ros, {"/ctl/s": String})
+    proc = start("bag_player", ros_env, {"bag": tmp_path / "ctl", "start_paused": True,
+                                         "exit_when_done": False})
+
+    def received() -> list[str]:
+        return [deserialize_message(r, String).data for r in sink.raw("/ctl/s")]
+
+    try:
+        wait_until(lambda: ros.count_publishers("/ctl/s") >= 1, 20.0, "the player", proc)
+        time.sleep(1.0)  # matched both ways
+        assert call(ros, PlayNext, "/bag_player/play_next", PlayNext.Request()).success
+        wait_until(lambda: len(received()) == 1, 5.0, "the next message", proc)
+        assert call(ros, Burst, "/bag_player/burst",
+                    Burst.Request(num_messages=3)).actually_burst == 3
+        wait_until(lambda: len(received()) == 4, 5.0, "the burst", proc)
+        time.sleep(0.5)
+        assert len(received()) == 4  # still paused
+        seek = Seek.Request()
+        seek.time.sec, seek.time.nanosec = divmod(stamps[10], 1_000_000_000)
+        assert call(ros, Seek, "/bag_player/seek", seek).success
+        assert call(ros, PlayNext, "/bag_player/play_next", PlayNext.Request()).success
+        wait_until(lambda: len(received()) == 5, 5.0, "the message at the seek", proc)
+        assert call_trigger(ros, "/bag_player/resume").success
+        assert not call(ros, PlayNext, "/bag_player/play_next", PlayNext.Request()).success
+        wait_until(lambda: len(received()) == 14, 10.0, "the rest", proc)
+        # at the end: nothing left to burst
+        assert call(ros, Burst, "/bag_player/burst",
+                    Burst.Request(num_messages=2)).actually_burst == 0
+        log = stop(proc)
+    finally:
+        sink.close()
+        if proc.poll() is None:
+            stop(proc, signal.SIGKILL)
+    assert proc.returncode == 0 and "Traceback" not in log, log
+    assert received() == [f"/ctl/s {i}" for i in (0, 1, 2, 3, *range(10, 20))]
+    # resumed after the seek, the rest kept the bag's timing (100 ms apart)
+    tail = np.diff([t for t, _ in sink.got["/ctl/s"][5:]]) / 1e6
+    assert np.all(np.abs(tail - 100.0) < 20.0), tail
+
+
+def test_player_merges_bags_by_time_with_regex_exclude_delay_and_until(ros, ros_env, tmp_path):
+    t0 = 4_000_000_000
+    a = string_bag(tmp_path / "a", {"/mix/a": [t0 + i * 40_000_000 for i in range(10)]})
+    b = string_bag(tmp_path / "b.db3", {"/mix/b": [t0 + 20_000_000 + i * 40_000_000
+                                                   for i in range(10)],
+                                        "/mix/skip": [t0 + 1 + i * 40_000_000
+                                                      for i in range(10)],
+                                        "/other": [t0 + 2]}, storage="sqlite3")
+    until = t0 + 200_000_000  # 5 of /mix/a (0..160 ms), 5 of /mix/b (20..180 ms)
+    order: list[tuple[int, str]] = []
+    lock = threading.Lock()
+
+    def on(topic: str):
+        def got(raw: bytes, info: dict) -> None:
+            with lock:
+                order.append((info["received_timestamp"], deserialize_message(raw, String).data))
+        return ros.create_subscription(String, topic, got, DEEP, raw=True)
+
+    subs = [on(t) for t in ("/mix/a", "/mix/b", "/mix/skip", "/other")]
+    proc = start("bag_player", ros_env, {
+        "bag": tmp_path / "a", "bags": [str(tmp_path / "b.db3" / "b.db3_0.db3")],
+        "regex": "/mix/.*", "exclude": ".*/skip", "playback_until_nsec": until,
+        "delay": 1.5, "wait_for_subscribers": 1, "exit_when_done": False})
+    try:
+        wait_until(lambda: ros.count_publishers("/mix/b") >= 1, 20.0, "the player", proc)
+        seen = time.monotonic()
+        assert ros.count_publishers("/mix/skip") == 0 and ros.count_publishers("/other") == 0
+        wait_until(lambda: len(order) >= 10, 20.0, "10 messages", proc)
+        first = time.monotonic()  # a bound: the first came before this
+        time.sleep(0.5)
+        log = stop(proc)
+    finally:
+        for sub in subs:
+            ros.destroy_subscription(sub)
+        if proc.poll() is None:
+            stop(proc, signal.SIGKILL)
+    assert proc.returncode == 0 and "Traceback" not in log, log
+    assert first - seen >= 1.5 - 0.3  # delay 1.5 s (+ the 0.5 s match grace) before anything
+    data = [d for _, d in sorted(order)]
+    expected = [d for _, d in sorted(
+        [(s, f"/mix/a {i}") for i, (s, _) in enumerate(a["/mix/a"]) if s < until]
+        + [(s, f"/mix/b {i}") for i, (s, _) in enumerate(b["/mix/b"]) if s < until])]
+    assert data == expected  # interleaved by bag time, up to playback_until, nothing excluded
+    gaps = np.diff(sorted(t for t, _ in order)) / 1e6
+    assert np.all(np.abs(gaps - 20.0) < 10.0), gaps  # 20 ms apart, as merged
+
+
+def test_play_done_reaches_a_subscriber_that_comes_after_an_empty_bag_ended(ros, ros_env,
+                                                                          tmp_path):
+    """exit_when_done (the default): an empty bag ends at once; play_done (latched) still
+    reaches a subscriber that comes after that, within ack_timeout, before the player exits."""
+    string_bag(tmp_path / "empty", {"/empty/s": []})
+    proc = start("bag_player", ros_env, {"bag": tmp_path / "empty", "ack_timeout": 5.0})
+    done: list[bool] = []
+    try:
+        wait_until(lambda: ros.count_publishers("/bag_player/play_done") >= 1, 20.0,
+                   "the player", proc)
+        time.sleep(0.5)  # the (empty) playback is over by now
+        sub = ros.create_subscription(Bool, "/bag_player/play_done",
+                                      lambda m: done.append(m.data), LATCHED)
+        wait_until(lambda: bool(done), 10.0, "play_done from the latched publisher", proc)
+        ros.destroy_subscription(sub)
+        log, _ = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            stop(proc, signal.SIGKILL)
+    assert done == [True], log
+    assert proc.returncode == 0, log

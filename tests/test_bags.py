@@ -13,6 +13,7 @@ import re
 import shutil
 import sqlite3
 import subprocess
+import time
 from pathlib import Path
 
 import numpy as np
@@ -35,9 +36,11 @@ from cdpr_ros.bags import (
     BagWriter,
     MessageDefinitions,
     PlaybackClock,
+    ReadAhead,
     TopicSelection,
     TopicSpec,
     find_interface_file,
+    merge_by_time,
     parse_remap,
     plan_playback,
     playback_window,
@@ -563,15 +566,76 @@ def test_playback_plan_filters_renames_and_skips():
     conns = [connection(1, "/a", "std_msgs/msg/String"), connection(2, "b", "std_msgs/msg/String"),
              connection(3, "/c", "nope_msgs/msg/X"), connection(4, "/d", "std_msgs/msg/Bool"),
              connection(5, "/a", "std_msgs/msg/String")]  # a second publisher of /a
-    plan = plan_playback(conns, set(), {"/b": "/a", "/d": "/a", "/zz": "/y"},
+    plan = plan_playback([conns], set(), {"/b": "/a", "/d": "/a", "/zz": "/y"},
                          lambda t: not t.startswith("nope"))
     assert list(plan.outputs) == ["/a"] and plan.outputs["/a"][1] is conns[0]
-    assert plan.routes == {1: "/a", 2: "/a", 5: "/a"}
+    assert plan.routes == {(0, 1): "/a", (0, 2): "/a", (0, 5): "/a"}
     assert plan.skipped == {"/c": "nope_msgs/msg/X",
                             "/d": "std_msgs/msg/Bool, /a already plays std_msgs/msg/String"}
     assert plan.unused_remaps == ["/zz"] and plan.missing == []
-    only = plan_playback(conns, {"/b", "/nope"}, {}, lambda t: True)
-    assert only.routes == {2: "/b"} and only.missing == ["/nope"]
+    only = plan_playback([conns], {"/b", "/nope"}, {}, lambda t: True)
+    assert only.routes == {(0, 2): "/b"} and only.missing == ["/nope"]
+
+
+def test_playback_plan_regex_exclude_and_several_bags():
+    first = [connection(1, "/a", "std_msgs/msg/String"), connection(2, "/b/x", "std_msgs/msg/Bool")]
+    second = [connection(1, "/b/y", "std_msgs/msg/Bool"), connection(2, "/c", "std_msgs/msg/Bool")]
+    plan = plan_playback([first, second], {"/a"}, {}, lambda t: True, re.compile("/b/.*"),
+                         re.compile(".*/y"))
+    assert plan.routes == {(0, 1): "/a", (0, 2): "/b/x"}  # /b/y excluded, /c not chosen
+    everything_but = plan_playback([first, second], set(), {}, lambda t: True,
+                                   exclude=re.compile("/b/.*"))
+    assert everything_but.routes == {(0, 1): "/a", (1, 2): "/c"}
+    # the same id in two bags: two routes; a topic in both: one publisher (the first's QoS)
+    both = plan_playback([first, [connection(1, "/a", "std_msgs/msg/String")]], set(), {},
+                         lambda t: True)
+    assert both.routes == {(0, 1): "/a", (0, 2): "/b/x", (1, 1): "/a"}
+    assert both.outputs["/a"][1] is first[0]
+
+
+def test_merge_by_time_interleaves_bags_and_tags_them():
+    a = [(None, 10, b"a0"), (None, 30, b"a1"), (None, 30, b"a2")]
+    b = [(None, 20, b"b0"), (None, 30, b"b1"), (None, 40, b"b2")]
+    merged = [(i, m[1], m[2]) for i, m in merge_by_time([a, b])]
+    assert merged == [(0, 10, b"a0"), (1, 20, b"b0"), (0, 30, b"a1"), (0, 30, b"a2"),
+                      (1, 30, b"b1"), (1, 40, b"b2")]
+
+
+def test_read_ahead_pays_a_slow_read_before_the_item_is_due():
+    """A split file opened (a slow item of the source) costs the consumer nothing once the
+    reader is ahead of it; read inline (before), the consumer waited the whole stall."""
+    def source():
+        for i in range(20):
+            if i == 10:
+                time.sleep(0.2)  # opening the next split
+            yield i
+
+    ahead = ReadAhead(source(), depth=100)
+    time.sleep(0.4)  # the consumer's items are not due yet: the reader runs ahead
+    waits = []
+    for _ in range(20):
+        t = time.perf_counter()
+        next(ahead)
+        waits.append(time.perf_counter() - t)
+    with pytest.raises(StopIteration):
+        next(ahead)
+    ahead.close()
+    assert max(waits) < 0.05, waits
+
+
+def test_read_ahead_hands_on_errors_and_stops_on_close():
+    def failing():
+        yield 1
+        raise BagError("cannot read messages from x: broken chunk")
+
+    ahead = ReadAhead(failing())
+    assert next(ahead) == 1
+    with pytest.raises(BagError, match="broken chunk"):
+        next(ahead)
+    endless = ReadAhead(iter(int, 1), depth=5)  # 0, 0, 0, ... forever
+    assert next(endless) == 0
+    endless.close()
+    assert not endless._thread.is_alive()
 
 
 # ---- the bag nodes' parameter tables and config files ------------------------------------------
@@ -605,6 +669,11 @@ def test_player_table_checks():
     assert validate({"remap": ["/a:=/b c"]}, values).startswith("remap: remap rule '/a:=/b c': ")
     assert validate({"topics": ["/ok", "/1bad"]}, values).startswith(
         "topics: invalid topic name '/1bad'")
+    assert validate({"bag": "", "bags": ["a", "b"]}, values) is None  # bags alone will do
+    assert validate({"regex": "(["}, values).startswith("regex: invalid regex '(['")
+    assert validate({"exclude": "*"}, values).startswith("exclude: invalid regex '*'")
+    assert validate({"playback_until_sec": 5.0, "playback_until_nsec": 7}, values) == (
+        "playback_until_sec and playback_until_nsec: give one of them, not both")
 
 
 @pytest.mark.parametrize("node", sorted(NODE_TABLES))

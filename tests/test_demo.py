@@ -102,14 +102,30 @@ the filtered velocity and one more DDS hop are what the controllers see (measure
 def test_servo_side_tracks_like_the_sim(sim_demo, tmp_path, ros_env):
     """Same controllers, same configs (demo.yaml): only the robot side differs."""
     _, _, sim, _ = sim_demo
+
+    def apart(servo: dict) -> list[str]:
+        """The segments whose RMS differs from the sim's by the tolerance or more."""
+        far = []
+        for s, v in zip(sim["segments"], servo["segments"], strict=True):
+            print(f"{s['controller']:>10} {s['trajectory']:<8} sim {s['rms_m'] * 1e3:.2f} mm, "
+                  f"servo {v['rms_m'] * 1e3:.2f} mm")
+            if abs(v["rms_m"] - s["rms_m"]) >= SERVO_TOLERANCE_M:
+                far.append(f"{s['controller']} {s['trajectory']}: sim {s['rms_m']:.4f} m, "
+                           f"servo {v['rms_m']:.4f} m")
+        return far
+
     out, servo, tag = run_demo(tmp_path / "run", ros_env, 40.0, "servo")
     check_segments(servo, out)
     assert servo["robot_side"] == "servo"
-    for s, v in zip(sim["segments"], servo["segments"], strict=True):
-        print(f"{s['controller']:>10} {s['trajectory']:<8} sim {s['rms_m'] * 1e3:.2f} mm, "
-              f"servo {v['rms_m'] * 1e3:.2f} mm")
-        assert abs(v["rms_m"] - s["rms_m"]) < SERVO_TOLERANCE_M, (s, v)
     assert processes_tagged(tag) == []
+    if far := apart(servo):
+        # measured once more: a full CI run on 2 cores once starved the five-process servo
+        # side through one circle (7.0 against 0.74 mm); a servo side that is off fails both
+        print(f"servo side apart from the sim ({far}); running it once more")
+        out, servo, tag = run_demo(tmp_path / "again", ros_env, 40.0, "servo")
+        check_segments(servo, out)
+        assert not (far := apart(servo)), far
+        assert processes_tagged(tag) == []
 
 
 def check_bag(run: Path, summary: dict, out: str) -> None:

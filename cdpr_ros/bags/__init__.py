@@ -21,7 +21,14 @@ from cdpr_ros.bags.definitions import (
 from cdpr_ros.bags.errors import BagError
 from cdpr_ros.bags.info import BagSummary, TopicSummary, format_summary, summarize
 from cdpr_ros.bags.metadata import ACTIVE_DIR, EMPTY_START, split_files
-from cdpr_ros.bags.playback import PlaybackClock, PlaybackPlan, plan_playback, playback_window
+from cdpr_ros.bags.playback import (
+    PlaybackClock,
+    PlaybackPlan,
+    ReadAhead,
+    merge_by_time,
+    plan_playback,
+    playback_window,
+)
 from cdpr_ros.bags.qos import describe_qos, qos_from_profile
 from cdpr_ros.bags.reader import BagReader
 from cdpr_ros.bags.reindex import reindex
@@ -46,6 +53,7 @@ __all__ = [
     "MessageDefinitions",
     "PlaybackClock",
     "PlaybackPlan",
+    "ReadAhead",
     "TopicSelection",
     "TopicSpec",
     "TopicSummary",
@@ -58,6 +66,7 @@ __all__ = [
     "interface_prefixes",
     "is_hidden_topic",
     "parse_remap",
+    "merge_by_time",
     "plan_playback",
     "playback_window",
     "qos_from_profile",

@@ -3,14 +3,20 @@ bag time to monotonic time through rate changes and pauses."""
 
 from __future__ import annotations
 
+import heapq
+import queue
+import re
 import threading
 import time
-from collections.abc import Callable, Collection, Mapping, Sequence
+from collections.abc import Callable, Collection, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import Generic, TypeVar
 
 from rosbags.interfaces import Connection
 
 from cdpr_ros.bags.topics import absolute_topic
+
+T = TypeVar("T")
 
 
 class PlaybackClock:
@@ -72,34 +78,113 @@ def playback_window(bounds: tuple[int, int] | None, start_offset_s: float,
 class PlaybackPlan:
     """Where each bag connection plays: ``outputs`` are the topics to publish (type and the
     first connection, whose QoS the publisher offers), ``routes`` the output of each played
-    connection, ``skipped`` the bag topics that cannot play (and why)."""
+    connection by (bag index, Connection.id), ``skipped`` the bag topics that cannot play (and
+    why)."""
 
     outputs: dict[str, tuple[str, Connection]] = field(default_factory=dict)
-    routes: dict[int, str] = field(default_factory=dict)  # Connection.id -> output topic
+    routes: dict[tuple[int, int], str] = field(default_factory=dict)
     skipped: dict[str, str] = field(default_factory=dict)  # bag topic -> its type, and why
-    missing: list[str] = field(default_factory=list)  # requested topics not in the bag
-    unused_remaps: list[str] = field(default_factory=list)  # remap sources not in the bag
+    missing: list[str] = field(default_factory=list)  # requested topics in none of the bags
+    unused_remaps: list[str] = field(default_factory=list)  # remap sources in none of them
 
 
-def plan_playback(connections: Sequence[Connection], only: Collection[str],
-                  remap: Mapping[str, str], playable: Callable[[str], bool]) -> PlaybackPlan:
-    """Plan the playback of ``connections`` (all, or the bag topics in ``only``), renamed by
-    ``remap``; a type ``playable`` refuses is skipped, and so is a topic renamed onto an output
-    that already plays another type. Names are taken absolute."""
-    bag_topics = {absolute_topic(c.topic) for c in connections}
+def plan_playback(bags: Sequence[Sequence[Connection]], only: Collection[str],
+                  remap: Mapping[str, str], playable: Callable[[str], bool],
+                  regex: re.Pattern[str] | None = None,
+                  exclude: re.Pattern[str] | None = None) -> PlaybackPlan:
+    """Plan the playback of the connections of one or more ``bags`` (each a list of
+    connections): all topics, or those in ``only`` or matching ``regex`` (re.fullmatch), never
+    one matching ``exclude``; renamed by ``remap``. A type ``playable`` refuses is skipped, and
+    so is a topic renamed onto an output that already plays another type. Names are taken
+    absolute."""
+    bag_topics = {absolute_topic(c.topic) for conns in bags for c in conns}
     plan = PlaybackPlan(missing=sorted(set(only) - bag_topics),
                         unused_remaps=sorted(set(remap) - bag_topics))
-    for conn in connections:
-        name = absolute_topic(conn.topic)
-        if only and name not in only:
-            continue
-        if not playable(conn.msgtype):
-            plan.skipped[name] = conn.msgtype
-            continue
-        out = remap.get(name, name)
-        if out in plan.outputs and plan.outputs[out][0] != conn.msgtype:
-            plan.skipped[name] = f"{conn.msgtype}, {out} already plays {plan.outputs[out][0]}"
-            continue
-        plan.outputs.setdefault(out, (conn.msgtype, conn))
-        plan.routes[conn.id] = out
+    selective = bool(only) or regex is not None
+    for index, conns in enumerate(bags):
+        for conn in conns:
+            name = absolute_topic(conn.topic)
+            if selective and name not in only and not (regex and regex.fullmatch(name)):
+                continue
+            if exclude is not None and exclude.fullmatch(name):
+                continue
+            if not playable(conn.msgtype):
+                plan.skipped[name] = conn.msgtype
+                continue
+            out = remap.get(name, name)
+            if out in plan.outputs and plan.outputs[out][0] != conn.msgtype:
+                plan.skipped[name] = (f"{conn.msgtype}, {out} already plays "
+                                      f"{plan.outputs[out][0]}")
+                continue
+            plan.outputs.setdefault(out, (conn.msgtype, conn))
+            plan.routes[(index, conn.id)] = out
     return plan
+
+
+Message = tuple[Connection, int, bytes]  # (connection, bag time ns, serialized bytes)
+
+
+def merge_by_time(streams: Sequence[Iterable[Message]]) -> Iterator[tuple[int, Message]]:
+    """The messages of several bags' streams as one, by bag time (ties: the earlier bag
+    first), each with the index of its stream."""
+    tagged = [_tag(index, stream) for index, stream in enumerate(streams)]
+    return heapq.merge(*tagged, key=lambda item: item[1][1])
+
+
+def _tag(index: int, stream: Iterable[Message]) -> Iterator[tuple[int, Message]]:
+    for message in stream:
+        yield index, message
+
+
+class ReadAhead(Generic[T]):
+    """Items of ``source`` read by a thread of its own, up to ``depth`` ahead of the consumer:
+    what reading costs (a split file opened, its index read) is paid before an item is due,
+    not when it is. ``close`` stops the thread and waits for it, so ``source`` can be used
+    again (a seek opens a new iterator on the same reader). An error in ``source`` is raised
+    by the consumer's next ``next``."""
+
+    _END = object()
+
+    def __init__(self, source: Iterable[T], depth: int = 1000) -> None:
+        self._queue: queue.Queue[object] = queue.Queue(maxsize=depth)
+        self._stop = threading.Event()
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._fill, args=(iter(source),),
+                                        name="bag_read_ahead", daemon=True)
+        self._thread.start()
+
+    def _fill(self, items: Iterator[T]) -> None:
+        try:
+            for item in items:
+                while not self._stop.is_set():
+                    try:
+                        self._queue.put(item, timeout=0.05)
+                        break
+                    except queue.Full:
+                        continue
+                if self._stop.is_set():
+                    return
+        except BaseException as exc:  # handed to the consumer
+            self._error = exc
+        while not self._stop.is_set():
+            try:
+                self._queue.put(self._END, timeout=0.05)
+                return
+            except queue.Full:
+                continue
+
+    def __iter__(self) -> ReadAhead[T]:
+        return self
+
+    def __next__(self) -> T:
+        item = self._queue.get()
+        if item is self._END:
+            self._queue.put(self._END)  # a second next() ends too
+            if self._error is not None:
+                raise self._error
+            raise StopIteration
+        return item  # type: ignore[return-value]
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=5.0)

@@ -16,6 +16,7 @@ import threading
 import time
 from typing import Any
 
+from cdpr_msgs.srv import Burst, PlayNext, Seek
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.publisher import Publisher
@@ -30,8 +31,11 @@ from cdpr_ros.bags import (
     BagError,
     BagReader,
     PlaybackClock,
+    ReadAhead,
     absolute_topic,
+    compile_regex,
     import_message_class,
+    merge_by_time,
     parse_remap,
     plan_playback,
     playback_window,
@@ -47,6 +51,12 @@ REALTIME_PRIORITY = 10  # SCHED_FIFO priority of the playback thread with realti
 # too (a separate discovery message); a sample sent before that is dropped by the reader and
 # resent only if the writer still holds it, which a latched depth-1 topic no longer does
 MATCH_GRACE = 0.5
+READ_AHEAD = 1000  # messages read before they are due (split files opened ahead of time)
+BURST_TIMEOUT = 10.0  # s a ~/burst or ~/play_next call waits for its messages
+# The GIL switch interval: the read-ahead thread yields the GIL to the playback thread within
+# this (CPython's default 5 ms would let it delay a due message that long).
+SWITCH_INTERVAL = 0.0005
+DUE, STOPPED, SEEK = "due", "stopped", "seek"
 
 PARAMETERS = ParameterTable(
     Param("bag", "", "bag folder (metadata.yaml, MCAP or sqlite3, versions 4-9) or a "
@@ -58,8 +68,21 @@ PARAMETERS = ParameterTable(
           low=0.0, high=1e9, read_only=True),
     Param("duration", 0.0, "time of the bag to play from start_offset (0: to the end)",
           unit="s", low=0.0, high=1e9, read_only=True),
-    Param("topics", [], "topics to play (bag names; empty: all)", array="string_array",
+    Param("bags", [], "more bags to play with bag, merged by time (folders or files)",
+          array="string_array", read_only=True),
+    Param("topics", [], "topics to play (bag names; empty and no regex: all)",
+          array="string_array", read_only=True),
+    Param("regex", "", "also play topics whose bag name matches this regex (re.fullmatch)",
           read_only=True),
+    Param("exclude", "", "never play topics whose bag name matches this regex (re.fullmatch; "
+          "wins over topics and regex)", read_only=True),
+    Param("delay", 0.0, "wait this long before playing (after wait_for_subscribers)", unit="s",
+          low=0.0, high=3600.0, read_only=True),
+    Param("playback_until_sec", 0.0, "stop at this bag time, seconds since the epoch as "
+          "stamped (0: no limit; not with playback_until_nsec)", unit="s", low=0.0, high=1e11,
+          read_only=True),
+    Param("playback_until_nsec", 0, "stop at this bag time in nanoseconds (0: no limit)",
+          unit="ns", low=0, high=2**62, read_only=True),
     Param("remap", [], "topic renames, 'from:=to' each", array="string_array", read_only=True),
     Param("clock", False, "publish rosgraph_msgs/Clock on /clock with the bag time",
           read_only=True),
@@ -98,10 +121,19 @@ def _name_error(name: str) -> str:
 
 
 def validate(changes: dict[str, Any], values: dict[str, Any]) -> str | None:
-    """What the table cannot check: a bag is given, remap rules and topic names are valid
-    (reason named by parameter, or None)."""
-    if "bag" in changes and not changes["bag"]:
+    """What the table cannot check: a bag is given, remap rules, regexes and topic names are
+    valid, one playback limit (reason named by parameter, or None)."""
+    merged = {**values, **changes}
+    if ("bag" in changes or "bags" in changes) and not merged["bag"] and not merged["bags"]:
         return "bag: give the bag folder or .mcap/.db3 file to play (-p bag:=PATH)"
+    if merged["playback_until_sec"] and merged["playback_until_nsec"]:
+        return "playback_until_sec and playback_until_nsec: give one of them, not both"
+    for name in ("regex", "exclude"):
+        if name in changes:
+            try:
+                compile_regex(changes[name])
+            except BagError as exc:
+                return f"{name}: {exc}"
     if "remap" in changes:
         try:
             parse_remap(changes["remap"], _name_error)
@@ -129,17 +161,28 @@ class BagPlayer(Node):
         if values["clock"] and self.get_parameter("use_sim_time").value:
             raise ValueError("clock:=true publishes /clock; the player itself must not use "
                              "use_sim_time")
-        self._bag = BagReader(values["bag"])
+        self._bags: list[BagReader] = []
         try:
+            for path in [values["bag"], *values["bags"]] if values["bag"] else values["bags"]:
+                self._bags.append(BagReader(path))
             self._setup(values)
         except BaseException:
-            self._bag.close()
+            for bag in self._bags:
+                bag.close()
             raise
+        self._seek_to: int | None = None
+        self._burst_lock = threading.Lock()
+        self._burst_left = 0
+        self._burst_done = 0
+        self._burst_event = threading.Event()
         self._done_pub = self.create_publisher(Bool, "~/play_done", QoSProfile(
             depth=1, reliability=ReliabilityPolicy.RELIABLE,
             durability=DurabilityPolicy.TRANSIENT_LOCAL))
         self.create_service(Trigger, "~/pause", self._srv_pause)
         self.create_service(Trigger, "~/resume", self._srv_resume)
+        self.create_service(Seek, "~/seek", self._srv_seek)
+        self.create_service(Burst, "~/burst", self._srv_burst)
+        self.create_service(PlayNext, "~/play_next", self._srv_play_next)
         self._thread = threading.Thread(target=self._run, name="bag_player", daemon=True)
         self._thread.start()
 
@@ -154,18 +197,24 @@ class BagPlayer(Node):
 
     def _setup(self, values: dict[str, Any]) -> None:
         """Publishers per the playback plan, the time window and the clock."""
-        conns = self._bag.connections
-        plan = plan_playback(conns, {absolute_topic(t) for t in values["topics"]},
+        bag_conns = [bag.connections for bag in self._bags]
+        names = ", ".join(str(bag.path) for bag in self._bags)
+        plan = plan_playback(bag_conns, {absolute_topic(t) for t in values["topics"]},
                              parse_remap(values["remap"], _name_error),
-                             lambda msgtype: import_message_class(msgtype) is not None)
-        if conns and not plan.outputs and not values["allow_nothing_to_play"]:
+                             lambda msgtype: import_message_class(msgtype) is not None,
+                             compile_regex(values["regex"]), compile_regex(values["exclude"]))
+        if any(bag_conns) and not plan.outputs and not values["allow_nothing_to_play"]:
             if plan.skipped:
                 why = "no type this Python can publish: " + ", ".join(
                     f"{t} [{m}]" for t, m in sorted(plan.skipped.items()))
             else:
-                why = (f"topics {list(values['topics'])} selects none of its topics ("
-                       + ", ".join(sorted({c.topic for c in conns})) + ")")
-            raise ValueError(f"nothing to play in {values['bag']}: {why}; set "
+                chosen = [f"topics {list(values['topics'])}"] if values["topics"] else []
+                chosen += [f"{k} {values[k]!r}" for k in ("regex", "exclude") if values[k]]
+                verb = "selects" if len(chosen) == 1 else "select"
+                why = (f"{' and '.join(chosen)} {verb} none of its topics ("
+                       + ", ".join(sorted({c.topic for conns in bag_conns for c in conns}))
+                       + ")")
+            raise ValueError(f"nothing to play in {names}: {why}; set "
                              f"allow_nothing_to_play:=true to play it anyway")
         if plan.missing:
             self.get_logger().warning(f"topics not in the bag: {', '.join(plan.missing)}")
@@ -179,24 +228,34 @@ class BagPlayer(Node):
             self.get_logger().warning(
                 f"skipping {len(plan.skipped)} topic(s) whose type this Python cannot publish: "
                 + ", ".join(f"{t} [{m}]" for t, m in sorted(plan.skipped.items())))
-        # Connection.id -> publisher
-        self._pubs: dict[int, Publisher] = {cid: by_topic[out] for cid, out in plan.routes.items()}
-        self._conns = [c for c in conns if c.id in self._pubs]
+        # (bag index, Connection.id) -> publisher
+        self._pubs: dict[tuple[int, int], Publisher] = {
+            key: by_topic[out] for key, out in plan.routes.items()}
+        self._conns = [[c for c in conns if (i, c.id) in self._pubs]
+                       for i, conns in enumerate(bag_conns)]
         self._bag_pubs = list(by_topic.values())
-        self._busy_pubs = list({id(self._pubs[c.id]): self._pubs[c.id] for c in self._conns
-                                if c.msgcount}.values())
-        self._start, self._stop_at = playback_window(self._bag.bounds(), values["start_offset"],
+        self._busy_pubs = list({id(self._pubs[(i, c.id)]): self._pubs[(i, c.id)]
+                                for i, conns in enumerate(self._conns)
+                                for c in conns if c.msgcount}.values())
+        spans = [b for b in (bag.bounds() for bag in self._bags) if b is not None]
+        bounds = (min(s for s, _ in spans), max(e for _, e in spans)) if spans else None
+        self._start, self._stop_at = playback_window(bounds, values["start_offset"],
                                                      values["duration"])
+        until = (int(values["playback_until_nsec"])
+                 or int(round(values["playback_until_sec"] * 1e9)))
+        if until:
+            self._stop_at = until if self._stop_at is None else min(self._stop_at, until)
         self._clock_pub = self.create_publisher(ClockMsg, "/clock", QoSProfile(
             depth=1, reliability=ReliabilityPolicy.RELIABLE)) if values["clock"] else None
         self._play_clock = PlaybackClock(self._start, float(values["rate"]),
                                          bool(values["start_paused"]))
         self._wait_subs = int(values["wait_for_subscribers"])
+        self._delay = float(values["delay"])
         self._ack_timeout = float(values["ack_timeout"])
         self._spin_ns = int(values["busy_wait"] * 1e9)
         self._realtime = bool(values["realtime"])
         self.get_logger().info(
-            f"playing {self._bag.path}: {len(self._conns)} topic(s)"
+            f"playing {names}: {sum(map(len, self._conns))} topic(s)"
             f"{' [paused]' if self._play_clock.paused else ''}")
 
     # -- playback thread ----------------------------------------------------------------------
@@ -207,15 +266,16 @@ class BagPlayer(Node):
         # what p99 playback timing measured once the package had grown a few modules.
         gc.collect()
         gc.freeze()
+        sys.setswitchinterval(SWITCH_INTERVAL)
         if self._realtime:
             self._make_realtime()
         ok = False
         try:
-            if self._wait_for_subscribers():
+            if self._wait_for_subscribers() and not self._stop.wait(self._delay):
                 count = 0
                 while not self._stop.is_set():
                     count += self._play_once()
-                    if not self._loop or self._stop.is_set() or not self._conns:
+                    if not self._loop or self._stop.is_set() or not any(self._conns):
                         break
                 ok = not self._stop.is_set()
                 if ok:
@@ -226,6 +286,7 @@ class BagPlayer(Node):
         except Exception as exc:  # a failing publish etc.: one line, then exit
             self.error = f"playback failed: {' '.join(str(exc).split()) or type(exc).__name__}"
             self.get_logger().error(self.error)
+        self._end_burst()
         if self._stop.is_set():
             return
         self._finish(ok)
@@ -245,10 +306,18 @@ class BagPlayer(Node):
         try:
             self._done_pub.publish(Bool(data=ok))
             deadline = time.monotonic() + self._ack_timeout
-            for pub in [*self._bag_pubs, self._done_pub] if exiting else []:
+            for pub in self._bag_pubs if exiting else []:
                 left = deadline - time.monotonic()
                 if left <= 0 or not pub.wait_for_all_acked(Duration(seconds=left)):
                     break
+            # play_done: until a subscriber has it, a late one too (an empty bag ends before
+            # anyone has matched), for at most ack_timeout
+            while exiting and not self._stop.is_set() and time.monotonic() < deadline:
+                left = deadline - time.monotonic()
+                if (self._done_pub.get_subscription_count() > 0
+                        and self._done_pub.wait_for_all_acked(Duration(seconds=left))):
+                    break
+                self._stop.wait(0.02)
         except Exception:  # shutting down underneath us
             return
         if exiting and not self._stop.is_set():
@@ -272,37 +341,67 @@ class BagPlayer(Node):
         return False
 
     def _play_once(self) -> int:
+        """Play the window once (from a seek's time on after one); messages published."""
         assert self._play_clock is not None
-        self._play_clock.restart(self._start)
+        position = self._start
+        self._play_clock.restart(position)
         self._next_clock = time.monotonic_ns()
         published = 0
-        if not self._conns:
+        if not any(self._conns):
             return 0
-        for conn, stamp, data in self._bag.messages(self._conns, self._start, self._stop_at):
-            if not self._sleep_until(stamp):
-                break
-            if self._clock_pub is not None and self._clock_rate == 0:
-                self._publish_clock(stamp)
-            self._pubs[conn.id].publish(data)
-            published += 1
-        return published
+        while True:
+            seek = None
+            stream = self._stream(position)
+            try:
+                for index, (conn, stamp, data) in stream:
+                    outcome = self._sleep_until(stamp)
+                    if outcome == STOPPED:
+                        return published
+                    if outcome == SEEK:
+                        seek = self._seek_to
+                        self._seek_to = None
+                        break
+                    if self._clock_pub is not None and self._clock_rate == 0:
+                        self._publish_clock(stamp)
+                    self._pubs[(index, conn.id)].publish(data)
+                    published += 1
+                    self._count_burst(stamp)
+            finally:
+                stream.close()
+            if seek is None:
+                return published
+            position = max(seek, self._start)
+            self._play_clock.restart(position)  # paused stays paused, at the new time
+            self.get_logger().info(f"seek to {position} ns")
 
-    def _sleep_until(self, stamp: int) -> bool:
-        """Wait until bag time ``stamp`` is due, publishing /clock meanwhile; False if stopped."""
+    def _stream(self, start: int) -> ReadAhead[tuple[int, tuple[Any, int, bytes]]]:
+        """The messages of every bag from ``start``, merged by time, read ahead."""
+        order = [i for i, conns in enumerate(self._conns) if conns]  # no connections: all
+        merged = merge_by_time([self._bags[i].messages(self._conns[i], start, self._stop_at)
+                                for i in order])
+        return ReadAhead(((order[k], m) for k, m in merged), READ_AHEAD)
+
+    def _sleep_until(self, stamp: int) -> str:
+        """Wait until bag time ``stamp`` is due, publishing /clock meanwhile: DUE, or STOPPED,
+        or SEEK (a seek came in). While paused, a burst makes the next messages due at once."""
         assert self._play_clock is not None
         period = int(1e9 / self._clock_rate) if self._clock_rate > 0 else 0
         while not self._stop.is_set():
             self._wake.clear()
+            if self._seek_to is not None:
+                return SEEK
             due = self._play_clock.wall_due(stamp)
+            if due is None and self._burst_left > 0:
+                return DUE
             now = time.monotonic_ns()
             if due is not None and now >= due:
-                return True
+                return DUE
             clock_due = self._clock_pub is not None and period and due is not None
             if due is not None and due - now <= self._spin_ns and not (
                     clock_due and self._next_clock <= due):
                 while time.monotonic_ns() < due:
                     pass
-                return not self._stop.is_set()
+                return STOPPED if self._stop.is_set() else DUE
             wait = PAUSED_POLL if due is None else (due - now - self._spin_ns) / 1e9
             if clock_due:
                 if now >= self._next_clock:
@@ -312,7 +411,39 @@ class BagPlayer(Node):
                         self._next_clock = now + period
                 wait = min(wait, (self._next_clock - now) / 1e9)
             self._wake.wait(max(wait, 0.0))
-        return False
+        return STOPPED
+
+    def _count_burst(self, stamp: int) -> None:
+        """After a publish: one more of a running burst, the paused clock now at ``stamp``."""
+        assert self._play_clock is not None
+        with self._burst_lock:
+            if self._burst_left > 0 and self._play_clock.paused:
+                self._burst_left -= 1
+                self._burst_done += 1
+                self._play_clock.restart(stamp)
+                if self._burst_left == 0:
+                    self._burst_event.set()
+
+    def _end_burst(self) -> None:
+        """Playback over: a burst still waiting gets what was published."""
+        with self._burst_lock:
+            self._burst_left = 0
+            self._burst_event.set()
+
+    def burst(self, count: int) -> int:
+        """Publish the next ``count`` messages now, while paused: how many were (fewer at the
+        end of the bag; 0 when not paused or the playback is over)."""
+        assert self._play_clock is not None
+        if count <= 0 or not self._play_clock.paused or not self._thread.is_alive():
+            return 0
+        with self._burst_lock:
+            self._burst_left, self._burst_done = count, 0
+            self._burst_event.clear()
+        self._wake.set()
+        self._burst_event.wait(BURST_TIMEOUT)
+        with self._burst_lock:
+            self._burst_left = 0
+            return self._burst_done
 
     def _publish_clock(self, stamp: int) -> None:
         assert self._clock_pub is not None
@@ -336,13 +467,30 @@ class BagPlayer(Node):
         resp.success, resp.message = True, "playing"
         return resp
 
+    def _srv_seek(self, req: Seek.Request, resp: Seek.Response) -> Seek.Response:
+        resp.success = self._thread.is_alive()
+        if resp.success:
+            self._seek_to = req.time.sec * 1_000_000_000 + req.time.nanosec
+            self._wake.set()
+        return resp
+
+    def _srv_burst(self, req: Burst.Request, resp: Burst.Response) -> Burst.Response:
+        resp.actually_burst = self.burst(int(req.num_messages))
+        return resp
+
+    def _srv_play_next(self, _req: PlayNext.Request,
+                       resp: PlayNext.Response) -> PlayNext.Response:
+        resp.success = self.burst(1) == 1
+        return resp
+
     def close(self) -> None:
-        """Stop the playback thread and close the bag (run_node calls this on exit)."""
+        """Stop the playback thread and close the bags (run_node calls this on exit)."""
         self._stop.set()
         self._wake.set()
         if self._thread.is_alive() and self._thread is not threading.current_thread():
             self._thread.join(timeout=3.0)
-        self._bag.close()
+        for bag in self._bags:
+            bag.close()
 
 
 def _playback_qos(conn: Connection) -> QoSProfile:
