@@ -507,6 +507,142 @@ def test_recorder_all_topics_discovers_late_ones_with_sim_time(ros, tmp_path, ro
     assert "/clock" in topics and "/bagtest4/_hidden" not in topics
 
 
+def test_recorder_stamps_messages_before_the_first_clock_with_its_time(ros, tmp_path, ros_env):
+    """use_sim_time: what arrives before any /clock waits and takes the first clock's time (it
+    was stamped 0 before: a bag starting at 1970 with a 42 s gap)."""
+    out = tmp_path / "early"
+    proc = start("bag_recorder", ros_env, {"topics": ["/bagtest5/s"], "output": out,
+                                           "use_sim_time": True})
+    pub = ros.create_publisher(String, "/bagtest5/s", RELIABLE)
+    clock = ros.create_publisher(Clock, "/clock", RELIABLE)
+    sim = Clock()
+    sim.clock.sec = 42
+    try:
+        wait_subscribed([pub], proc)
+        for i in range(3):
+            pub.publish(String(data=f"early {i}"))
+        time.sleep(0.5)  # stored? no: waiting for a clock
+        wait_until(lambda: clock.get_subscription_count() >= 1, 20.0, "the recorder's clock",
+                   proc)
+        for _ in range(15):
+            clock.publish(sim)
+            time.sleep(0.02)
+        pub.publish(String(data="after"))
+        finish_publishing()
+        log = stop(proc, signal.SIGINT)
+    finally:
+        ros.destroy_publisher(pub)
+        ros.destroy_publisher(clock)
+        if proc.poll() is None:
+            stop(proc, signal.SIGKILL)
+    assert proc.returncode == 0, log
+    with BagReader(out) as bag:
+        got = [(stamp, deserialize_message(raw, String).data) for _, stamp, raw in bag.messages()]
+    assert got == [(42_000_000_000, f"early {i}") for i in range(3)] + [
+        (42_000_000_000, "after")], log
+    assert "3 message(s) came before the first /clock" in log
+
+
+def test_recorder_snapshot_mode_writes_the_last_seconds_on_request(ros, tmp_path, ros_env):
+    out = tmp_path / "snap"
+    proc = start("bag_recorder", ros_env, {"topics": ["/bagtest6/s"], "output": out,
+                                           "snapshot_mode": True, "max_cache_duration": 1.0})
+    pub = ros.create_publisher(String, "/bagtest6/s", RELIABLE)
+    try:
+        wait_subscribed([pub], proc)
+        empty = call_trigger(ros, "/bag_recorder/snapshot")
+        assert not empty.success and empty.message == "nothing buffered yet"
+        for i in range(60):  # 3 s at 20 Hz
+            pub.publish(String(data=f"a {i}"))
+            time.sleep(0.05)
+        finish_publishing()
+        first = call_trigger(ros, "/bag_recorder/snapshot")
+        for i in range(5):
+            pub.publish(String(data=f"b {i}"))
+            time.sleep(0.05)
+        finish_publishing()
+        second = call_trigger(ros, "/bag_recorder/snapshot")
+        pub.publish(String(data="never written"))  # no snapshot after it
+        finish_publishing()
+        log = stop(proc, signal.SIGINT)
+    finally:
+        ros.destroy_publisher(pub)
+        if proc.poll() is None:
+            stop(proc, signal.SIGKILL)
+    assert proc.returncode == 0, log
+    assert first.success and second.success, (first, second)
+    files = sorted(out.glob("*.mcap"))
+    assert len(files) == 2, files  # a split per snapshot, no empty one after the last
+    snaps = []
+    for f in files:
+        with BagReader(f) as bag:
+            snaps.append([(stamp, deserialize_message(raw, String).data)
+                          for _, stamp, raw in bag.messages()])
+    a = [d for _, d in snaps[0]]
+    # the last second of the 3 s: ~20 of the 60, the newest last, nothing older than 1 s
+    assert a[-1] == "a 59" and 15 <= len(a) <= 25, a
+    assert a == [f"a {i}" for i in range(60 - len(a), 60)]
+    assert snaps[0][-1][0] - snaps[0][0][0] <= 1_000_000_000
+    assert [d for _, d in snaps[1]] == [f"b {i}" for i in range(5)]
+    assert "1 buffered message(s) not written" in log
+    with BagReader(out) as bag:  # the folder is one bag of both
+        assert sum(1 for _ in bag.messages()) == len(a) + 5
+
+
+def test_recorder_counts_messages_the_middleware_lost(ros, tmp_path, ros_env):
+    """A best-effort flood while the recorder is stopped (SIGSTOP): its reader finds sequence
+    gaps, the rmw's message-lost events; their count reaches metadata.yaml, cdpr-bag info and
+    /diagnostics."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    out = tmp_path / "lossy"
+    best_effort = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
+    proc = start("bag_recorder", ros_env, {"topics": ["/bagtest7/flood"], "output": out})
+    pub = ros.create_publisher(String, "/bagtest7/flood", best_effort)
+    diags: list = []
+    sub = ros.create_subscription(DiagnosticArray, "/diagnostics", diags.append, DEEP)
+    payload = "x" * 4000
+    try:
+        wait_subscribed([pub], proc)
+        time.sleep(0.5)
+        proc.send_signal(signal.SIGSTOP)
+        for _ in range(20000):  # ~80 MB: far beyond what a stopped reader's buffers hold
+            pub.publish(String(data=payload))
+        proc.send_signal(signal.SIGCONT)
+        for i in range(50):  # after the gap: the reader sees the sequence numbers jump
+            pub.publish(String(data=f"after {i}"))
+            time.sleep(0.01)
+
+        def reported() -> int:
+            for msg in reversed(list(diags)):
+                for st in msg.status:
+                    if st.name == "cdpr/bag_recorder":
+                        return int({kv.key: kv.value for kv in st.values}["lost"])
+            return 0
+
+        wait_until(lambda: reported() > 0, 10.0, "a lost count on /diagnostics", proc)
+        log = stop(proc, signal.SIGINT)
+    finally:
+        ros.destroy_publisher(pub)
+        ros.destroy_subscription(sub)
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGCONT)
+            stop(proc, signal.SIGKILL)
+    assert proc.returncode == 0, log
+    level = next(st.level for msg in reversed(diags) for st in msg.status
+                 if st.name == "cdpr/bag_recorder")
+    assert level == b"\x01"  # WARN
+    meta = yaml.safe_load((out / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    lost = json.loads(meta["custom_data"]["lost_messages"])
+    assert lost["/bagtest7/flood"] > 0, meta["custom_data"]
+    assert "messages lost on /bagtest7/flood" in log
+    info = subprocess.run([str(BIN / "cdpr-bag"), "info", str(out)], capture_output=True,
+                          text=True, timeout=60)
+    assert f"Lost while recording (the middleware's message-lost events): /bagtest7/flood " \
+           f"{lost['/bagtest7/flood']}" in info.stdout, info.stdout
+
+
 # ---- player ----------------------------------------------------------------------------------
 
 PLAY_SETTINGS: dict[str, dict[str, float]] = {

@@ -37,9 +37,11 @@ from cdpr_ros.bags import (
     MessageDefinitions,
     PlaybackClock,
     ReadAhead,
+    SnapshotBuffer,
     TopicSelection,
     TopicSpec,
     find_interface_file,
+    format_summary,
     merge_by_time,
     parse_remap,
     plan_playback,
@@ -680,3 +682,41 @@ def test_player_table_checks():
 def test_units_are_in_unit_not_in_the_description(node):
     for p in NODE_TABLES[node].PARAMETERS:
         assert not p.description.startswith(("s ", "s;", "Hz ", "bytes ")), p.name
+
+
+def test_snapshot_buffer_keeps_the_newest_duration_and_size():
+    buf = SnapshotBuffer(max_duration_ns=1_000, max_bytes=0)
+    for t in range(0, 3_000, 100):
+        buf.append("/a", t, b"xx")
+    kept = buf.take()
+    assert [t for _, t, _ in kept] == list(range(1_900, 3_000, 100))  # >= newest - 1000
+    assert len(buf) == 0 and buf.bytes == 0 and buf.dropped == 19
+    sized = SnapshotBuffer(max_duration_ns=10**9, max_bytes=5)
+    for t, data in enumerate([b"aa", b"bb", b"cc", b"dddddd"]):
+        sized.append("/b", t, data)
+    assert [d for _, _, d in sized.take()] == [b"dddddd"]  # the newest stays, even alone
+    late = SnapshotBuffer(max_duration_ns=100)
+    for t in (500, 1_000, 450, 1_200):  # arrival order: a late stamp goes when it is oldest
+        late.append("/c", t, b"")
+    assert [t for _, t, _ in late.take()] == [1_200]
+    with pytest.raises(ValueError, match="max_cache_duration must be positive"):
+        SnapshotBuffer(0)
+
+
+def test_info_reads_the_lost_counts_and_ignores_foreign_ones(tmp_path):
+    writer = BagWriter(tmp_path / "b")
+    defs = MessageDefinitions()
+    text, rihs01 = defs.get("std_msgs/msg/String")
+    writer.add_topic(TopicSpec("/s", "std_msgs/msg/String", text, rihs01))
+    writer.write("/s", 1, b"\x00\x01\x00\x00\x01\x00\x00\x00\x00\x00\x00\x00")
+    writer.lost["/s"] = 7
+    writer.close()
+    summary = summarize(tmp_path / "b")
+    assert summary.lost == {"/s": 7}
+    assert "Lost while recording (the middleware's message-lost events): /s 7" in \
+        format_summary(summary)
+    meta_path = tmp_path / "b" / "metadata.yaml"
+    meta = yaml.safe_load(meta_path.read_text())
+    meta["rosbag2_bagfile_information"]["custom_data"]["lost_messages"] = "not json"
+    meta_path.write_text(yaml.safe_dump(meta))
+    assert summarize(tmp_path / "b").lost == {}

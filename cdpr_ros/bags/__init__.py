@@ -32,6 +32,7 @@ from cdpr_ros.bags.playback import (
 from cdpr_ros.bags.qos import describe_qos, qos_from_profile
 from cdpr_ros.bags.reader import BagReader
 from cdpr_ros.bags.reindex import reindex
+from cdpr_ros.bags.snapshot import SnapshotBuffer
 from cdpr_ros.bags.topics import (
     TopicSelection,
     absolute_topic,
@@ -54,6 +55,7 @@ __all__ = [
     "PlaybackClock",
     "PlaybackPlan",
     "ReadAhead",
+    "SnapshotBuffer",
     "TopicSelection",
     "TopicSpec",
     "TopicSummary",

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -10,6 +11,7 @@ from rosbags.interfaces import MessageDefinitionFormat
 from cdpr_ros.bags.metadata import ACTIVE_DIR, STORAGE_SUFFIXES, read_metadata, split_files
 from cdpr_ros.bags.qos import describe_qos
 from cdpr_ros.bags.reader import BagReader
+from cdpr_ros.bags.writer import LOST_KEY
 
 
 @dataclass
@@ -35,6 +37,7 @@ class BagSummary:
     topics: list[TopicSummary] = field(default_factory=list)
     incomplete: list[str] = field(default_factory=list)
     unlisted: list[str] = field(default_factory=list)
+    lost: dict[str, int] = field(default_factory=dict)  # the recorder's rmw message-lost counts
 
     @property
     def duration_s(self) -> float:
@@ -78,7 +81,19 @@ def summarize(path: str | Path) -> BagSummary:
             topics=sorted(topics.values(), key=lambda t: t.name), incomplete=incomplete,
             unlisted=sorted(p.name for p in split_files(path) if p.name not in files)
             if path.is_dir() and meta else [],
+            lost=_lost(meta),
         )
+
+
+def _lost(meta: dict) -> dict[str, int]:
+    """The recorder's message-lost counts from metadata.yaml's custom_data ({} if none or
+    unreadable: another recorder's key of the same name says nothing about losses)."""
+    text = (meta.get("custom_data") or {}).get(LOST_KEY)
+    try:
+        counts = json.loads(text) if text else {}
+        return {str(k): int(v) for k, v in counts.items()}
+    except (TypeError, ValueError, AttributeError):
+        return {}
 
 
 def _mcap_chunk_compression(bag: BagReader) -> str:
@@ -110,6 +125,9 @@ def format_summary(summary: BagSummary) -> str:
         qos = ",".join(sorted(set(t.qos))) or "-"
         lines.append(f"  {t.name:<{width}}  {t.msgtype:<{twidth}}  {t.count:>8} msgs  "
                      f"definition: {t.definition}  qos: {qos}")
+    if any(summary.lost.values()):
+        lines.append("Lost while recording (the middleware's message-lost events): " + ", ".join(
+            f"{topic} {count}" for topic, count in summary.lost.items() if count))
     missing = [t.name for t in summary.topics if t.definition == "none"]
     if missing:
         lines.append(f"No message definition stored for: {', '.join(missing)}")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 from dataclasses import dataclass
@@ -17,6 +18,7 @@ from cdpr_ros.bags.errors import BagError, oneline
 from cdpr_ros.bags.metadata import ACTIVE_DIR, time_span, write_metadata
 
 STORAGES = ("mcap", "sqlite3")
+LOST_KEY = "lost_messages"  # custom_data: JSON {topic: count} of the rmw's message-lost events
 COMPRESSIONS = ("none", "zstd")
 
 
@@ -64,6 +66,7 @@ class BagWriter:
         self.max_size = max(0, int(max_size))
         self.custom_data = dict(custom_data or {})
         self.topics: dict[str, TopicSpec] = {}
+        self.lost: dict[str, int] = {}  # topic -> messages the middleware reported lost
         self.closed_files: list[Path] = []
         self.message_count = 0
         self._meta: dict[str, Any] | None = None
@@ -237,6 +240,10 @@ class BagWriter:
         start, duration = time_span(meta["files"])
         meta["starting_time"] = {"nanoseconds_since_epoch": start}
         meta["duration"] = {"nanoseconds": duration}
+        if self.lost:  # as of this split's close: the last metadata.yaml has the final counts
+            custom = dict(meta.get("custom_data") or {})
+            custom[LOST_KEY] = json.dumps(dict(sorted(self.lost.items())))
+            meta["custom_data"] = custom
         return meta
 
     def _remove_active_dir(self) -> None:

@@ -1,9 +1,12 @@
 """bag_recorder: record topics into a rosbag2 bag (MCAP or sqlite3) with rolling splits.
 
 Messages are stored as received on the wire (raw subscriptions), stamped with the node clock
-(so use_sim_time works), with each type's full definition and the publishers' QoS. Splits
-close every `max_bag_duration` s / `max_bag_size` bytes: each closed split is a complete file
-listed in <output>/metadata.yaml, so a kill -9 loses at most the open split.
+(so use_sim_time works; what comes before the first /clock is stamped with its time), with each
+type's full definition and the publishers' QoS. Splits close every `max_bag_duration` s /
+`max_bag_size` bytes: each closed split is a complete file listed in <output>/metadata.yaml, so
+a kill -9 loses at most the open split. `snapshot_mode` keeps the last `max_cache_duration` in
+memory and writes it on `~/snapshot`. The middleware's message-lost events are counted per topic
+(metadata.yaml's custom_data, `cdpr-bag info`, /diagnostics `cdpr/bag_recorder`).
 """
 
 from __future__ import annotations
@@ -13,7 +16,9 @@ import time
 from datetime import datetime
 from typing import Any
 
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import SubscriptionEventCallbacks, UnsupportedEventTypeError
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy
@@ -26,6 +31,7 @@ from cdpr_ros.bags import (
     BagError,
     BagWriter,
     MessageDefinitions,
+    SnapshotBuffer,
     TopicSelection,
     TopicSpec,
     compile_regex,
@@ -65,7 +71,15 @@ PARAMETERS = ParameterTable(
           "record --repeat-transient-local): each split plays on its own", read_only=True),
     Param("discovery_period", 0.1, "time between polls of the ROS graph for new topics and "
           "publishers", unit="s", low=0.01, high=60.0, read_only=True),
+    Param("snapshot_mode", False, "keep messages in memory (the last max_cache_duration) and "
+          "write them only on ~/snapshot, each snapshot a split file of its own (as ros2 bag "
+          "record --snapshot-mode)", read_only=True),
+    Param("max_cache_duration", 10.0, "snapshot mode: the time of messages kept", unit="s",
+          low=0.01, high=86400.0, read_only=True),
+    Param("max_cache_size", 0, "snapshot mode: at most this much message data kept (0: no "
+          "limit but the duration)", unit="bytes", low=0, high=2**62, read_only=True),
 ) + SCHEDULING
+DIAGNOSTIC_NAME = "cdpr/bag_recorder"
 
 
 def validate(changes: dict[str, Any], values: dict[str, Any]) -> str | None:
@@ -99,11 +113,17 @@ class BagRecorder(Node):
         self._paused = bool(values["paused"])
         output = values["output"] or datetime.now().strftime("rosbag2_%Y_%m_%d-%H_%M_%S")
         self._defs = MessageDefinitions()
-        self._writer = BagWriter(
+        self._snapshot = SnapshotBuffer(int(values["max_cache_duration"] * 1e9),
+                                        values["max_cache_size"]) \
+            if values["snapshot_mode"] else None
+        self._writer = BagWriter(  # a snapshot is one split: no time or size splits then
             output, storage=values["storage"], compression=values["compression"],
-            max_duration_ns=int(values["max_bag_duration"] * 1e9),
-            max_size=values["max_bag_size"],
+            max_duration_ns=0 if self._snapshot else int(values["max_bag_duration"] * 1e9),
+            max_size=0 if self._snapshot else values["max_bag_size"],
             custom_data={"recorder": "cdpr_ros bag_recorder"})
+        # use_sim_time: what arrives before the first /clock has no time to be stamped with;
+        # it waits here and is stamped with the first clock time (not 0)
+        self._before_clock: list[tuple[str, bytes]] = []
         self._subs: dict[str, Subscription] = {}
         self._skipped: set[str] = set()
         steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -112,10 +132,15 @@ class BagRecorder(Node):
         self.create_service(Trigger, "~/pause", self._srv_pause)
         self.create_service(Trigger, "~/resume", self._srv_resume)
         self.create_service(Trigger, "~/split_bagfile", self._srv_split)
+        self.create_service(Trigger, "~/snapshot", self._srv_snapshot)
+        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_timer(1.0, self._publish_diagnostics, clock=steady)
         self.get_logger().info(
             f"recording {self._selection.describe()} into {self._writer.path} "
             f"({self._writer.storage}, compression {self._writer.compression})"
-            f"{' [paused]' if self._paused else ''}")
+            f"{' [paused]' if self._paused else ''}"
+            + (f" [snapshot mode: the last {values['max_cache_duration']} s in memory, written "
+               "on ~/snapshot]" if self._snapshot else ""))
         self._discover()
 
     def _apply(self, changes: dict[str, Any]) -> None:
@@ -158,9 +183,15 @@ class BagRecorder(Node):
         recording = adapted_qos(offered, SUBSCRIPTION_DEPTH)
         repeat = self._repeat and recording.durability == DurabilityPolicy.TRANSIENT_LOCAL
         self._writer.add_topic(TopicSpec(topic, msgtype, msgdef, rihs01, tuple(qos)), repeat)
-        self._subs[topic] = self.create_subscription(
-            msg_class, topic, lambda data, t=topic: self._on_message(t, data), recording,
-            raw=True)
+        try:
+            self._subs[topic] = self.create_subscription(
+                msg_class, topic, lambda data, t=topic: self._on_message(t, data), recording,
+                raw=True, event_callbacks=SubscriptionEventCallbacks(
+                    message_lost=lambda info, t=topic: self._on_lost(t, info)))
+        except UnsupportedEventTypeError:  # an rmw without message-lost events
+            self._subs[topic] = self.create_subscription(
+                msg_class, topic, lambda data, t=topic: self._on_message(t, data), recording,
+                raw=True)
         self.get_logger().info(f"subscribed to {topic} [{msgtype}]"
                                f"{' (repeated in every split)' if repeat else ''}")
 
@@ -171,14 +202,70 @@ class BagRecorder(Node):
     def _on_message(self, topic: str, data: bytes) -> None:
         if self._paused or self._writer is None:
             return
-        closed = self._writer.write(topic, self.get_clock().now().nanoseconds, data)
+        now = self.get_clock().now().nanoseconds
+        if now == 0 and self.get_parameter("use_sim_time").value:
+            self._before_clock.append((topic, data))
+            return
+        if self._before_clock:
+            self._flush_before_clock(now)
+        self._store(topic, now, data)
+
+    def _store(self, topic: str, stamp: int, data: bytes) -> None:
+        assert self._writer is not None
+        if self._snapshot is not None:
+            self._snapshot.append(topic, stamp, data)
+            return
+        closed = self._writer.write(topic, stamp, data)
         if closed is not None:
             self.get_logger().info(f"closed split {closed.name}")
 
+    def _flush_before_clock(self, now: int) -> None:
+        waiting, self._before_clock = self._before_clock, []
+        self.get_logger().info(f"{len(waiting)} message(s) came before the first /clock: "
+                               f"stamped with its time, {now} ns")
+        for topic, data in waiting:
+            self._store(topic, now, data)
+
+    def _on_lost(self, topic: str, info: Any) -> None:
+        """The middleware's message-lost event: its running total for this subscription."""
+        if self._writer is None:
+            return
+        before = self._writer.lost.get(topic, 0)
+        self._writer.lost[topic] = int(info.total_count)
+        if before == 0:
+            self.get_logger().warning(f"messages lost on {topic} (rmw message-lost event, "
+                                      f"{info.total_count} so far); /diagnostics has the count")
+
     def _check_split(self) -> None:
         writer = self._writer
-        if writer is not None and writer.split_due(self.get_clock().now().nanoseconds):
+        if writer is None:
+            return
+        now = self.get_clock().now().nanoseconds
+        if self._before_clock and now != 0:
+            self._flush_before_clock(now)
+        if writer.split_due(now):
             self.get_logger().info(f"closed split {writer.split().name}")
+
+    def _publish_diagnostics(self) -> None:
+        writer = self._writer
+        if writer is None:
+            return
+        lost = sum(writer.lost.values())
+        status = DiagnosticStatus(
+            level=DiagnosticStatus.WARN if lost else DiagnosticStatus.OK,
+            name=DIAGNOSTIC_NAME, hardware_id=self.get_name(),
+            message=f"{lost} message(s) lost" if lost else "recording")
+        values = {"messages": str(writer.message_count), "split": str(writer.split_index),
+                  "topics": str(len(self._subs)), "paused": str(self._paused).lower(),
+                  "lost": str(lost), "waiting_for_clock": str(len(self._before_clock))}
+        values.update({f"lost {topic}": str(n) for topic, n in sorted(writer.lost.items())})
+        if self._snapshot is not None:
+            values.update(snapshot_messages=str(len(self._snapshot)),
+                          snapshot_bytes=str(self._snapshot.bytes))
+        status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self._diag_pub.publish(msg)
 
     # -- services -----------------------------------------------------------------------------
 
@@ -199,13 +286,37 @@ class BagRecorder(Node):
         resp.success, resp.message = True, f"closed {closed.name}"
         return resp
 
+    def _srv_snapshot(self, _req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
+        """Write what the snapshot buffer holds as one split file."""
+        if self._snapshot is None or self._writer is None:
+            resp.success, resp.message = False, "not in snapshot mode (snapshot_mode:=true)"
+            return resp
+        items = self._snapshot.take()
+        if not items:
+            resp.success, resp.message = False, "nothing buffered yet"
+            return resp
+        for topic, stamp, data in items:
+            self._writer.write(topic, stamp, data)
+        closed = self._writer.split()
+        resp.success, resp.message = True, f"wrote {len(items)} message(s) into {closed.name}"
+        self.get_logger().info(resp.message)
+        return resp
+
     def close(self) -> None:
         """Close the open split and write metadata.yaml (run_node calls this on exit)."""
-        writer, self._writer = self._writer, None
+        writer = self._writer
         if writer is None:
             return
         started = time.monotonic()
         try:
+            if self._before_clock:  # no /clock ever came: kept, at time 0
+                print(f"[bag_recorder] no /clock came: {len(self._before_clock)} message(s) "
+                      "stored at time 0", file=sys.stderr)
+                self._flush_before_clock(0)
+            if self._snapshot is not None and len(self._snapshot):
+                print(f"[bag_recorder] snapshot mode: {len(self._snapshot)} buffered "
+                      "message(s) not written (no ~/snapshot after them)", file=sys.stderr)
+            self._writer = None
             writer.close()
         except BagError as exc:
             print(f"[bag_recorder] error: {exc}", file=sys.stderr)
