@@ -43,6 +43,7 @@ from cdpr_ros.model.simulator import LockstepStepper, RealTimeStepper, Tick
 from cdpr_ros.ros import robot_boundary
 from cdpr_ros.ros.contract import MARKER_QOS, MARKERS_TOPIC, STATE_QOS, STATE_TOPIC
 from cdpr_ros.ros.conversions import ns_to_stamp, set_xyz, stamp_to_ns
+from cdpr_ros.ros.introspection import INTROSPECTION
 from cdpr_ros.ros.params import Param, ParameterTable, finite_vector, period_of
 from cdpr_ros.ros.robot_boundary import RobotBoundary
 from cdpr_ros.ros.runner import run_node
@@ -77,7 +78,7 @@ PARAMETERS = ParameterTable(
     Param("actuation_noise", 0.0, "tension noise std", unit="N", low=0.0, high=10.0),
     Param("mass_error", 0.0, "true mass / model mass - 1", low=-0.9, high=10.0,
           read_only=True),
-) + robot_boundary.PARAMETERS + SCHEDULING
+) + robot_boundary.PARAMETERS + SCHEDULING + INTROSPECTION
 
 
 def _step_ns(period: float) -> int:

@@ -643,6 +643,106 @@ def test_recorder_counts_messages_the_middleware_lost(ros, tmp_path, ros_env):
            f"{lost['/bagtest7/flood']}" in info.stdout, info.stdout
 
 
+def test_recorder_records_service_events_and_the_player_replays_them(ros, tmp_path, ros_env):
+    """A Trigger service with introspection on (CONTENTS): its request-received and
+    response-sent events are recorded with the .srv definition and rosidl's hash, and played
+    back on the event topic."""
+    from rclpy.qos import qos_profile_services_default
+    from rclpy.service_introspection import ServiceIntrospectionState
+    from std_srvs.srv import Trigger
+
+    out = tmp_path / "events"
+    calls = []
+
+    def serve(req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
+        calls.append(1)
+        resp.success, resp.message = True, f"call {len(calls)}"
+        return resp
+
+    service = ros.create_service(Trigger, "/bagtest9/srv", serve)
+    service.configure_introspection(ros.get_clock(), qos_profile_services_default,
+                                    ServiceIntrospectionState.CONTENTS)
+    proc = start("bag_recorder", ros_env, {"services": ["/bagtest9/srv"], "output": out})
+    try:
+        wait_until(lambda: ros.count_subscribers("/bagtest9/srv/_service_event") >= 1, 20.0,
+                   "the recorder on the service's event topic", proc)
+        time.sleep(0.5)
+        for _ in range(3):
+            assert call_trigger(ros, "/bagtest9/srv").success
+        finish_publishing()
+        log = stop(proc, signal.SIGINT)
+    finally:
+        ros.destroy_service(service)
+        if proc.poll() is None:
+            stop(proc, signal.SIGKILL)
+    assert proc.returncode == 0, log
+    with Reader(out) as reader:
+        conns = [c for c in reader.connections if c.topic == "/bagtest9/srv/_service_event"]
+        assert len(conns) == 1 and conns[0].msgtype == "std_srvs/srv/Trigger_Event"
+        raws = [raw for _, _, raw in reader.messages(conns)]
+    text, rihs01 = MessageDefinitions().get("std_srvs/srv/Trigger_Event")
+    assert conns[0].msgdef.data == text and conns[0].digest == rihs01
+    events = [deserialize_message(bytes(r), Trigger.Event) for r in raws]
+    # per call: REQUEST_RECEIVED (1) then RESPONSE_SENT (2), service_msgs/ServiceEventInfo
+    assert [e.info.event_type for e in events] == [1, 2] * 3
+    assert [e.response[0].message for e in events if e.response] == ["call 1", "call 2", "call 3"]
+
+    sink = Sink(ros, {"/bagtest9/srv/_service_event": Trigger.Event})
+    try:
+        player = start("bag_player", ros_env, {"bag": out, "wait_for_subscribers": 1})
+        wait_until(lambda: sink.count() >= 6, 20.0, "the replayed events", player)
+        out_log, _ = player.communicate(timeout=30)
+    finally:
+        sink.close()
+    assert player.returncode == 0, out_log
+    assert [deserialize_message(r, Trigger.Event).response[0].message
+            for r in sink.raw("/bagtest9/srv/_service_event")
+            if deserialize_message(r, Trigger.Event).response] == ["call 1", "call 2", "call 3"]
+
+
+def test_nodes_with_introspection_put_their_service_calls_in_the_bag(ros, tmp_path, ros_env):
+    """trajectory_publisher with service_introspection:=contents, the recorder with
+    all_services: a ~/stop call and a parameter set are in the bag as their events."""
+    from rcl_interfaces.msg import Parameter as ParameterMsg
+    from rcl_interfaces.msg import ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+
+    out = tmp_path / "calls"
+    traj = start("trajectory_publisher", ros_env, {"service_introspection": "contents",
+                                                   "running": False})
+    proc = start("bag_recorder", ros_env, {"all_services": True, "output": out})
+    try:
+        wait_until(lambda: ros.count_subscribers("/trajectory_publisher/stop/_service_event")
+                   >= 1 and ros.count_subscribers(
+                       "/trajectory_publisher/set_parameters/_service_event") >= 1, 30.0,
+                   "the recorder on the event topics", proc)
+        time.sleep(0.5)
+        assert call_trigger(ros, "/trajectory_publisher/stop").success
+        value = ParameterValue(type=ParameterType.PARAMETER_STRING, string_value="spiral1")
+        request = SetParameters.Request(parameters=[ParameterMsg(name="trajectory",
+                                                                 value=value)])
+        result = call(ros, SetParameters, "/trajectory_publisher/set_parameters", request)
+        assert result.results[0].successful, result
+        finish_publishing()
+        log = stop(proc, signal.SIGINT)
+    finally:
+        stop(traj)
+        if proc.poll() is None:
+            stop(proc, signal.SIGKILL)
+    assert proc.returncode == 0, log
+    with BagReader(out) as bag:
+        by_topic: dict[str, list[bytes]] = {}
+        for conn, _, raw in bag.messages():
+            by_topic.setdefault(conn.topic, []).append(raw)
+    stops = [deserialize_message(r, Trigger.Event)
+             for r in by_topic["/trajectory_publisher/stop/_service_event"]]
+    assert [e.response[0].message for e in stops if e.response] == ["circle (timed) stopped"]
+    sets = [deserialize_message(r, SetParameters.Event)
+            for r in by_topic["/trajectory_publisher/set_parameters/_service_event"]]
+    asked = [e.request[0].parameters[0] for e in sets if e.request]
+    assert [(p.name, p.value.string_value) for p in asked] == [("trajectory", "spiral1")]
+
+
 # ---- player ----------------------------------------------------------------------------------
 
 PLAY_SETTINGS: dict[str, dict[str, float]] = {

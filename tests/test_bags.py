@@ -654,9 +654,12 @@ def test_recorder_table_checks():
         assert reason and name in reason and repr(bad) in reason
         assert ", ".join(table[name].choices) in reason
     assert table.check(values, values, validate) == \
-        "nothing to record: set topics, regex or all:=true"
+        "nothing to record: set topics, regex, all:=true, services or all_services:=true"
     ok = {**values, "topics": ["/a"]}
     assert table.check(ok, ok, validate) is None
+    services = {**values, "services": ["/trajectory_publisher/start"]}
+    assert table.check(services, services, validate) is None
+    assert validate({"services": ["/a b"]}, values).startswith("services: invalid topic name")
     assert validate({"regex": "("}, ok).startswith("regex: invalid regex '('")
     assert validate({"topics": ["/a b"]}, ok).startswith("topics: invalid topic name '/a b'")
     assert validate({"paused": True}, {**values, "paused": True}) is None  # run-time set
@@ -720,3 +723,31 @@ def test_info_reads_the_lost_counts_and_ignores_foreign_ones(tmp_path):
     meta["rosbag2_bagfile_information"]["custom_data"]["lost_messages"] = "not json"
     meta_path.write_text(yaml.safe_dump(meta))
     assert summarize(tmp_path / "b").lost == {}
+
+
+def test_selection_takes_service_events_as_asked():
+    some = TopicSelection.of([], "", False, services=["trajectory_publisher/start"])
+    assert some.wants("/trajectory_publisher/start/_service_event")
+    assert not some.wants("/sim_node/estop/_service_event")
+    every = TopicSelection.of([], "", True, exclude=".*/estop/.*", all_services=True)
+    assert every.wants("/trajectory_publisher/stop/_service_event")
+    assert not every.wants("/sim_node/estop/_service_event")  # exclude wins
+    assert not TopicSelection.of([], "", True).wants("/x/_service_event")  # hidden: not by all
+    assert "every service's events" in every.describe()
+
+
+def test_service_event_definitions_are_the_srv_text_with_their_messages():
+    """As rosbag2 stores a service event topic's type: the .srv text (and, like a message's,
+    the definitions it uses), the hash rosidl wrote for the _Event type."""
+    defs = MessageDefinitions()
+    text, rihs01 = defs.get("std_srvs/srv/Trigger_Event")
+    srv = find_interface_file("std_srvs/srv/Trigger", ".srv")
+    assert srv is not None and text == srv.read_text()
+    hashes = json.loads(srv.with_suffix(".json").read_text())["type_hashes"]
+    assert rihs01 == next(h["hash_string"] for h in hashes
+                          if h["type_name"] == "std_srvs/srv/Trigger_Event")
+    seek, _ = defs.get("cdpr_msgs/srv/Seek_Event")
+    assert "builtin_interfaces/Time time\n---\nbool success" in seek
+    assert seek.endswith("=" * 80 + "\nMSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec\n")
+    with pytest.raises(BagError, match="no installed .srv definition for nope_srvs/srv/X"):
+        defs.get("nope_srvs/srv/X_Event")

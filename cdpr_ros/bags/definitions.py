@@ -68,7 +68,10 @@ class MessageDefinitions:
         self._cache: dict[str, tuple[str, str]] = {}
 
     def get(self, msgtype: str) -> tuple[str, str]:
-        """(definition text, RIHS01 hash) of ``msgtype``; BagError if a .msg file is missing."""
+        """(definition text, RIHS01 hash) of ``msgtype``; BagError if a .msg file is missing.
+        A service event type (``pkg/srv/Name_Event``) has its .srv text, as rosbag2 stores it."""
+        if msgtype not in self._cache and _service_of(msgtype):
+            self._cache[msgtype] = (self._event_definition(msgtype), self._rihs01(msgtype))
         if msgtype not in self._cache:
             pending: dict[str, Any] = {}
             self._collect(msgtype, pending)
@@ -93,8 +96,35 @@ class MessageDefinitions:
             for nested in _nested_types(desc):
                 self._collect(nested, pending)
 
+    def _event_definition(self, msgtype: str) -> str:
+        """The .srv text of a service event type, then (as in a message's definition) that of
+        every message type its request and response use, each once."""
+        service = _service_of(msgtype)
+        path = find_interface_file(service, ".srv", self.prefixes)
+        if path is None:
+            raise BagError(f"no installed .srv definition for {service} (of {msgtype})")
+        text = path.read_text(encoding="utf-8")
+        nested: list[str] = []
+        pkg, _, name = split_type(service)
+        for half, part in zip(("Request", "Response"), _srv_halves(text), strict=True):
+            parsed = f"{pkg}/msg/{name}_{half}"  # parsed as a message of its package
+            try:
+                types = get_types_from_msg(part, parsed)
+            except Exception as exc:
+                raise BagError(f"cannot parse {path}: {exc}") from None
+            for _, desc in types[parsed][1]:
+                for used in _nested_types(desc):
+                    if used not in nested:
+                        nested.append(used)
+        parts = [text]
+        for used in nested:
+            full, _ = self.get(used)  # its own text first, then its nested ones
+            parts.append(f"{'=' * 80}\nMSG: {used.replace('/msg/', '/')}\n{full}")
+        return "\n".join(parts)
+
     def _rihs01(self, msgtype: str) -> str:
-        path = find_interface_file(msgtype, ".json", self.prefixes)
+        # rosidl writes a service's hashes (its _Event, _Request, _Response too) in <Srv>.json
+        path = find_interface_file(_service_of(msgtype) or msgtype, ".json", self.prefixes)
         if path is not None:
             try:
                 hashes = json.loads(path.read_text(encoding="utf-8"))["type_hashes"]
@@ -104,6 +134,23 @@ class MessageDefinitions:
             except (OSError, ValueError, KeyError, TypeError):
                 pass
         return self.typestore.hash_rihs01(msgtype)
+
+
+def _service_of(msgtype: str) -> str:
+    """``pkg/srv/Name`` of a service event type ``pkg/srv/Name_Event``, else ''."""
+    parts = msgtype.split("/")
+    if len(parts) == 3 and parts[1] == "srv" and parts[2].endswith("_Event"):
+        return msgtype[: -len("_Event")]
+    return ""
+
+
+def _srv_halves(text: str) -> tuple[str, str]:
+    """A .srv file's request and response parts (split at the '---' line)."""
+    lines = text.splitlines()
+    for i, line in enumerate(lines):
+        if line.strip() == "---":
+            return "\n".join(lines[:i]) + "\n", "\n".join(lines[i + 1:]) + "\n"
+    raise BagError("a .srv file without its '---' line")
 
 
 def definition_hash(msgtype: str, text: str) -> str:

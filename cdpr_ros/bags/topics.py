@@ -22,6 +22,14 @@ def absolute_topic(name: str) -> str:
     return name if name.startswith("/") else "/" + name
 
 
+SERVICE_EVENT_SUFFIX = "/_service_event"
+
+
+def service_event_topic(service: str) -> str:
+    """The topic a service's introspection events go to (rcl's ``<service>/_service_event``)."""
+    return absolute_topic(service).rstrip("/") + SERVICE_EVENT_SUFFIX
+
+
 def compile_regex(pattern: str) -> re.Pattern[str] | None:
     """The compiled ``pattern`` (None for ''); BagError naming it if it does not compile."""
     if not pattern:
@@ -35,30 +43,37 @@ def compile_regex(pattern: str) -> re.Pattern[str] | None:
 @dataclass(frozen=True)
 class TopicSelection:
     """What a recorder takes: these names (hidden ones too), names matching ``regex``
-    (re.fullmatch), or ``all`` topics; hidden names only when listed; never a name matching
-    ``exclude`` (re.fullmatch)."""
+    (re.fullmatch), or ``all`` topics; hidden names only when listed; the event topics of the
+    ``services`` listed (``<service>/_service_event``), or of every service with
+    ``all_services``; never a name matching ``exclude`` (re.fullmatch)."""
 
     topics: frozenset[str] = frozenset()
     regex: re.Pattern[str] | None = None
     all: bool = False
     exclude: re.Pattern[str] | None = None
+    services: frozenset[str] = frozenset()
+    all_services: bool = False
 
     @classmethod
     def of(cls, topics: Iterable[str], regex: str, all_topics: bool,
-           exclude: str = "") -> TopicSelection:
+           exclude: str = "", services: Iterable[str] = (),
+           all_services: bool = False) -> TopicSelection:
         """From the recorder's parameters (relative names taken from '/'); BagError for a bad
         regex."""
         return cls(frozenset(absolute_topic(t) for t in topics), compile_regex(regex),
-                   all_topics, compile_regex(exclude))
+                   all_topics, compile_regex(exclude),
+                   frozenset(service_event_topic(s) for s in services), all_services)
 
     @property
     def empty(self) -> bool:
-        return not (self.topics or self.regex or self.all)
+        return not (self.topics or self.regex or self.all or self.services or self.all_services)
 
     def wants(self, topic: str) -> bool:
         if self.exclude is not None and self.exclude.fullmatch(topic):
             return False
-        if topic in self.topics:
+        if topic in self.topics or topic in self.services:
+            return True
+        if self.all_services and topic.endswith(SERVICE_EVENT_SUFFIX):
             return True
         if is_hidden_topic(topic):
             return False
@@ -69,7 +84,8 @@ class TopicSelection:
         return ", ".join(filter(None, [
             "all topics" if self.all else "",
             f"regex {self.regex.pattern!r}" if self.regex else "",
-            " ".join(sorted(self.topics)),
+            " ".join(sorted(self.topics | self.services)),
+            "every service's events" if self.all_services else "",
             f"excluding {self.exclude.pattern!r}" if self.exclude else ""]))
 
 

@@ -55,6 +55,11 @@ PARAMETERS = ParameterTable(
           read_only=True),
     Param("all", False, "record every topic, discovering new ones as they appear (hidden ones "
           "excluded)", read_only=True),
+    Param("services", [], "record the introspection events of these services "
+          "(<service>/_service_event; the service must have introspection on)",
+          array="string_array", read_only=True),
+    Param("all_services", False, "record the events of every service that publishes them",
+          read_only=True),
     Param("storage", "mcap", "storage plugin", choices=STORAGES, read_only=True),
     Param("compression", "none", "zstd: compressed MCAP chunks / per-message zstd for sqlite3",
           choices=COMPRESSIONS, read_only=True),
@@ -93,9 +98,12 @@ def validate(changes: dict[str, Any], values: dict[str, Any]) -> str | None:
                 return f"{name}: {exc}"
     if "topics" in changes and (reason := topic_names_error(changes["topics"])):
         return f"topics: {reason}"
-    if {"topics", "regex", "all"} & changes.keys() and not (
-            values["topics"] or values["regex"] or values["all"]):
-        return "nothing to record: set topics, regex or all:=true"
+    if "services" in changes and (reason := topic_names_error(changes["services"])):
+        return f"services: {reason}"
+    chosen = ("topics", "regex", "all", "services", "all_services")
+    merged = {**values, **changes}
+    if set(chosen) & changes.keys() and not any(merged.get(k) for k in chosen):
+        return "nothing to record: set topics, regex, all:=true, services or all_services:=true"
     return None
 
 
@@ -108,7 +116,8 @@ class BagRecorder(Node):
         values = PARAMETERS.declare(self, validate=validate)
         PARAMETERS.bind(self, validate=validate, apply=self._apply)
         self._selection = TopicSelection.of(values["topics"], values["regex"], values["all"],
-                                            values["exclude"])
+                                            values["exclude"], values["services"],
+                                            values["all_services"])
         self._repeat = bool(values["repeat_transient_local"])
         self._paused = bool(values["paused"])
         output = values["output"] or datetime.now().strftime("rosbag2_%Y_%m_%d-%H_%M_%S")

@@ -40,6 +40,7 @@ from std_msgs.msg import String
 from cdpr_ros.control.arbiter import Arbiter, Change, Level
 from cdpr_ros.ros.contract import COMMAND_QOS, COMMAND_TOPIC, SETPOINT_QOS
 from cdpr_ros.ros.conversions import stamp_to_ns
+from cdpr_ros.ros.introspection import INTROSPECTION
 from cdpr_ros.ros.params import Param, ParameterTable
 from cdpr_ros.ros.runner import run_node
 from cdpr_ros.ros.scheduling import SCHEDULING
@@ -59,7 +60,7 @@ PARAMETERS = ParameterTable(
     Param("stale_periods", 2.0,
           "a controller is fresh while its last command is at most this many of its own "
           "observed periods old (lockstep: stamp steps behind the robot)", low=1.0, high=100.0),
-) + SCHEDULING
+) + SCHEDULING + INTROSPECTION
 DIAGNOSTIC_NAME = "cdpr/command_arbiter"
 MIN_CHECK_PERIOD = 0.005  # s
 

@@ -32,6 +32,7 @@ from cdpr_ros.reference.trajectories import (
 from cdpr_ros.reference.waypoints import WaypointSequencer, waypoint_list
 from cdpr_ros.ros.contract import SETPOINT_QOS, SETPOINT_TOPIC, STATE_QOS, STATE_TOPIC
 from cdpr_ros.ros.conversions import ns_to_stamp, set_xyz, stamp_to_ns, xyz
+from cdpr_ros.ros.introspection import INTROSPECTION
 from cdpr_ros.ros.params import Param, ParameterTable, finite_vector
 from cdpr_ros.ros.runner import run_node
 from cdpr_ros.ros.scheduling import SCHEDULING
@@ -59,7 +60,7 @@ PARAMETERS = ParameterTable(
     Param("frame_id", "world", "frame of the setpoints"),
     Param("robot", DEFAULT_ROBOT, "robot description name or YAML path (its workspace bounds "
           "every reference)", read_only=True),
-) + SCHEDULING
+) + SCHEDULING + INTROSPECTION
 RESTART_ON = {"trajectory", "mode", "period", "ramp", "centre", "radius", "points", "goal"}
 
 

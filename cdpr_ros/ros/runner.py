@@ -10,6 +10,7 @@ from pathlib import Path
 import yaml
 from rclpy.node import Node
 
+from cdpr_ros.ros.introspection import apply_service_introspection
 from cdpr_ros.ros.scheduling import apply_thread_priority
 from cdpr_ros.ros.shutdown import ShutdownGuard
 
@@ -91,6 +92,7 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
         node = factory()
         guard.name = node.get_name()
         apply_thread_priority(node)  # before the executor: its threads inherit it
+        apply_service_introspection(node)
         executor = make_executor(os.environ.get("CDPR_EXECUTOR", "events"))
         executor.add_node(node)
         # spin_once in a loop rather than spin(): the EventsExecutor's spin() never returns to
