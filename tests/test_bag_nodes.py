@@ -1106,3 +1106,31 @@ def test_play_done_reaches_a_subscriber_that_comes_after_an_empty_bag_ended(ros,
             stop(proc, signal.SIGKILL)
     assert done == [True], log
     assert proc.returncode == 0, log
+
+
+@pytest.mark.skipif(not FIXTURE_BAGS, reason=f"fixture bags not present at {FIXTURES}")
+def test_player_merges_two_fixture_bags_of_both_storages(ros, ros_env):
+    """The same recording as sqlite3 (rosbag2) and as MCAP (the mcap CLI), played together:
+    every message of the chosen topic from both, in bag-time order; the excluded topic not."""
+    bags = [FIXTURES / "sqlite3_split_5files_std_string", FIXTURES / "mcap_split_5files_std_string"]
+    expected = []
+    for index, path in enumerate(bags):
+        with BagReader(path) as bag:
+            expected += [(stamp, index, raw) for conn, stamp, raw in bag.messages()
+                         if conn.topic == "AAA"]
+    expected.sort(key=lambda m: (m[0], m[1]))  # by time; a tie: the earlier bag first
+    sink = Sink(ros, {"/AAA": String, "/BBB": String})
+    try:
+        proc = start("bag_player", ros_env, {
+            "bag": bags[0], "bags": [str(bags[1])], "regex": "/AAA|/BBB", "exclude": "/BBB",
+            "wait_for_subscribers": 1, "exit_when_done": False})
+        wait_until(lambda: sink.count() >= len(expected), 60.0, f"{len(expected)} messages",
+                   proc)
+        time.sleep(0.3)
+        log = stop(proc)
+    finally:
+        sink.close()
+    assert proc.returncode == 0 and "Traceback" not in log, log
+    assert len(expected) == 2 * 804
+    assert sink.raw("/AAA") == [padded(raw) for _, _, raw in expected]
+    assert sink.got["/BBB"] == []

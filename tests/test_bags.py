@@ -457,6 +457,19 @@ def test_info_shows_the_distro_a_humble_sqlite3_bag_records_in_its_schema_table(
     assert json.loads(capsys.readouterr().out)["ros_distro"] == "humble"
 
 
+
+@needs_fixtures
+def test_info_of_a_sqlite3_bag_by_a_relative_path(capsys, monkeypatch):
+    """`cdpr-bag info some/bag` from the folder above it: the sqlite3 schema lookup took the
+    relative path as a file URI and raised ValueError (a traceback, not an answer)."""
+    monkeypatch.chdir(FIXTURES)
+    assert bag_cli.main(["info", "sqlite3_split_5files_std_string"]) == 0
+    out = capsys.readouterr().out
+    assert "Storage:      sqlite3, 5 file(s)" in out and "Messages:     6074" in out
+    assert bag_cli.main(["info", "sqlite3_humble_sensor_temperature_magfield"]) == 0
+    assert "(ros_distro: humble)" in capsys.readouterr().out
+
+
 # ---- playback clock --------------------------------------------------------------------------
 
 def test_playback_clock_rate_and_pause():

@@ -96,7 +96,8 @@ class BagReader:
             if path.suffix != ".db3" or not path.is_file():
                 continue
             try:
-                with closing(sqlite3.connect(path.as_uri() + "?immutable=1", uri=True)) as conn:
+                uri = path.resolve().as_uri() + "?immutable=1"  # a relative path has no URI
+                with closing(sqlite3.connect(uri, uri=True)) as conn:
                     row = conn.execute("SELECT ros_distro FROM schema").fetchone()
             except sqlite3.Error:  # no schema table (Foxy, Galactic): nothing recorded
                 continue

@@ -72,10 +72,10 @@ PARAMETERS = ParameterTable(
           array="string_array", read_only=True),
     Param("topics", [], "topics to play (bag names; empty and no regex: all)",
           array="string_array", read_only=True),
-    Param("regex", "", "also play topics whose bag name matches this regex (re.fullmatch)",
-          read_only=True),
-    Param("exclude", "", "never play topics whose bag name matches this regex (re.fullmatch; "
-          "wins over topics and regex)", read_only=True),
+    Param("regex", "", "also play topics whose full bag name matches this regex "
+          "(re.fullmatch; a relative name in the bag is taken from '/')", read_only=True),
+    Param("exclude", "", "never play topics whose full bag name matches this regex "
+          "(re.fullmatch; wins over topics and regex)", read_only=True),
     Param("delay", 0.0, "wait this long before playing (after wait_for_subscribers)", unit="s",
           low=0.0, high=3600.0, read_only=True),
     Param("playback_until_sec", 0.0, "stop at this bag time, seconds since the epoch as "
