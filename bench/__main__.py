@@ -1,6 +1,7 @@
-"""``python -m bench``: policy inference (SB3 predict, the numpy export, onnxruntime on the
-ONNX export), environment throughput and the servo round trip
-(``bench.servo_round_trip``) on this machine.
+"""``python -m bench``: controller compute per command (each fast path against the path it
+replaced), policy inference (SB3 predict, the numpy export, onnxruntime on the ONNX export),
+environment throughput and the servo round trip (``bench.servo_round_trip``) on this machine;
+writes ``results/bench.json`` and ``results/bench.md``.
 
 Prints medians over repeats and the ratios between the variants measured in this same run.
 """
@@ -47,6 +48,100 @@ def bench_policy(name: str, repeat: int) -> dict[str, Any]:
             "onnxruntime_over_numpy": onnx_path / numpy_path}
 
 
+def per_call_us(fn: Callable[[], object], calls: int) -> tuple[float, float]:
+    """(p50, p99) of one call's time over ``calls`` calls, in us (timed one by one, so the
+    p99 shows the stalls a control loop meets)."""
+    times = np.empty(calls)
+    for i in range(calls):
+        start = time.perf_counter_ns()
+        fn()
+        times[i] = time.perf_counter_ns() - start
+    return float(np.percentile(times, 50)) / 1e3, float(np.percentile(times, 99)) / 1e3
+
+
+def bench_controllers(calls: int) -> list[dict[str, Any]]:
+    """Controller compute per command (one state in, tensions out), each fast path against
+    the path it replaced, measured here in the same run (#16's targets: PID <= 20 us, a
+    policy <= 15 us, p50)."""
+    from cdpr_ros.control.base import Setpoint, State
+    from cdpr_ros.control.gains import load_gains, load_table
+    from cdpr_ros.control.model_based import ModelBasedController, ModelBasedGains
+    from cdpr_ros.control.pid import PIDController
+    from cdpr_ros.model import kinematics
+    from cdpr_ros.model.robot import load_robot
+    from cdpr_ros.policy.controller import PolicyController
+
+    robot = load_robot()
+    rng = np.random.default_rng(0)
+    box = robot.workspace
+    cases = [(State(p, rng.normal(0.0, 0.2, 3)),
+              Setpoint(p + rng.normal(0.0, 0.01, 3), rng.normal(0.0, 0.2, 3),
+                       rng.normal(0.0, 0.5, 3)))
+             for p in rng.uniform(box.low + 0.2, box.high - 0.2, (64, 3))]
+    it = iter(range(10**12))
+
+    def case() -> tuple[State, Setpoint]:
+        return cases[next(it) % len(cases)]
+
+    rows = []
+
+    def row(name: str, what: str, fn: Callable[[], object],
+            before: Callable[[], object] | None, target: float | None) -> None:
+        p50, p99 = per_call_us(fn, calls)
+        entry: dict[str, Any] = {"controller": name, "path": what, "p50_us": p50,
+                                 "p99_us": p99, "target_p50_us": target}
+        if before is not None:
+            b50, b99 = per_call_us(before, calls)
+            entry.update(before_p50_us=b50, before_p99_us=b99, speedup_p50=b50 / p50)
+        rows.append(entry)
+
+    pid = load_gains(None, 0.01)
+    fast, slow = PIDController(robot, pid), PIDController(robot, pid)
+
+    def numpy_pid() -> object:  # the numpy path: pseudo-inverse and SVD of the tension line
+        saved, kinematics.distribute_point4 = kinematics.distribute_point4, _no_point_path
+        try:
+            return slow._compute(*case(), 0.01)
+        finally:
+            kinematics.distribute_point4 = saved
+
+    row("pid", "plain floats (four cables)", lambda: fast.compute(*case(), 0.01), numpy_pid,
+        20.0)
+    model_based = ModelBasedController(robot, load_table(ModelBasedGains, None, 0.1))
+    row("model_based", "numpy, the tension line in plain floats",
+        lambda: model_based.compute(*case(), 0.1), None, None)
+    for name in ("trpo", "ppo_track", "ppo_residual"):
+        controller = PolicyController.from_file(robot, name)
+        residual = controller.config.base != "none"
+        row(name, "residual on model_based" if residual else "kept buffers, plain floats",
+            partial(_policy_compute, controller, case),
+            None if residual else partial(_policy_numpy, controller, case),
+            None if residual else 15.0)
+        obs = controller.observation(*case(), 0.1)
+        row(f"{name} network", "its network alone", partial(controller.fast.single, obs),
+            partial(controller.fast, obs), None)
+    return rows
+
+
+def _policy_compute(controller: Any, case: Callable[[], Any]) -> object:
+    return controller.compute(*case(), 0.1)
+
+
+def _policy_numpy(controller: Any, case: Callable[[], Any]) -> object:
+    """A policy's command the numpy way: build_observation, the network, actions_to_tensions."""
+    from cdpr_ros.rl.task import actions_to_tensions
+
+    robot = controller.robot
+    state, setpoint = case()
+    action = controller.fast(controller.observation(state, setpoint, 0.1))
+    return np.clip(actions_to_tensions(robot, controller.config, action), robot.tension_min,
+                   robot.tension_max)
+
+
+def _no_point_path(*_: object, **__: object) -> None:
+    return None  # kinematics.distribute_point4 "not applicable": the numpy path runs
+
+
 def bench_env(repeat: int) -> dict[str, float]:
     from cdpr_ros.rl.env import CDPREnv, CDPRVecEnv
 
@@ -78,10 +173,47 @@ def bench_env(repeat: int) -> dict[str, float]:
     return out
 
 
+def machine() -> dict[str, Any]:
+    """What the figures were measured on."""
+    import os
+    import platform
+
+    cpu = platform.processor()
+    try:
+        for line in open("/proc/cpuinfo", encoding="utf-8"):
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(),
+            "numpy": np.__version__, "system": platform.platform()}
+
+
+def controllers_markdown(rows: list[dict[str, Any]], info: dict[str, Any]) -> str:
+    """results/bench.md's controller table (the README quotes it)."""
+    lines = [f"Controller compute per command, one state in, tensions out; {info['cpu']}, "
+             f"{info['cores']} cores, Python {info['python']}, numpy {info['numpy']}.",
+             "The numpy path: the same controller as numpy array code (pseudo-inverse and SVD "
+             "for the tension line), measured in the same run.", "",
+             "| controller | path | p50 (us) | p99 (us) | numpy path, p50 / p99 (us) "
+             "| target p50 |", "|---|---|---|---|---|---|"]
+    for r in rows:
+        before = (f"{r['before_p50_us']:.1f} / {r['before_p99_us']:.1f} "
+                  f"(x{r['speedup_p50']:.1f})" if "before_p50_us" in r else "–")
+        target = f"<= {r['target_p50_us']:.0f} us" if r["target_p50_us"] else "–"
+        lines.append(f"| `{r['controller']}` | {r['path']} | {r['p50_us']:.1f} | "
+                     f"{r['p99_us']:.1f} | {before} | {target} |")
+    return "\n".join(lines) + "\n"
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(prog="python -m bench", description=__doc__)
     parser.add_argument("--repeat", type=int, default=7)
-    parser.add_argument("--json", help="also write the figures here")
+    parser.add_argument("--calls", type=int, default=20000,
+                        help="calls timed one by one per controller (p50, p99)")
+    parser.add_argument("--out", default="results/bench",
+                        help="write <out>.json and <out>.md ('' for neither)")
     parser.add_argument("--no-round-trip", action="store_true",
                         help="skip the servo round trip (bench.servo_round_trip: node processes "
                              "over DDS, about a minute)")
@@ -91,9 +223,13 @@ def main() -> int:
     torch.set_num_threads(1)
     from cdpr_ros.rl.manifest import read_manifest
 
+    info = machine()
     results: dict[str, Any] = {
+        "machine": info,
+        "controllers": bench_controllers(args.calls),
         "policies": [bench_policy(n, args.repeat) for n in sorted(read_manifest()["policies"])],
         "env": bench_env(args.repeat)}
+    print(controllers_markdown(results["controllers"], info))
     print(f"policy inference, one observation (median of {args.repeat}):")
     for r in results["policies"]:
         print(f"  {r['policy']:<15} SB3 predict {r['predict_us']:7.1f} us   "
@@ -105,9 +241,14 @@ def main() -> int:
           f"{env['vec16_steps_per_s']:9.0f}   VecEnv(512) {env['vec512_steps_per_s']:9.0f}"
           f"   (x{env['vec512_over_single']:.0f} over single)")
     print(f"  paper mode (Euler at dt), single env {env['paper_mode_single_steps_per_s']:9.0f}")
-    if args.json:
-        with open(args.json, "w") as fh:
+    if args.out:
+        with open(f"{args.out}.json", "w", encoding="utf-8") as fh:
             json.dump(results, fh, indent=2)
+            fh.write("\n")
+        with open(f"{args.out}.md", "w", encoding="utf-8") as fh:
+            fh.write("# `make bench` (python -m bench)\n\n"
+                     + controllers_markdown(results["controllers"], info))
+        print(f"wrote {args.out}.json and {args.out}.md")
     if args.no_round_trip:
         return 0
     from bench import servo_round_trip

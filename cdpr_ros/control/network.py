@@ -89,6 +89,35 @@ class PolicyNetwork:
             return int(self.discrete.size)
         return int(self.low.size)
 
+    def single(self, obs: np.ndarray) -> np.ndarray:
+        """``self(obs)`` for one observation (1-D float32), into buffers kept between calls
+        (no allocation but the result; the same float32 products, so the same bits: a
+        controller's per-command path). Not for two threads at once."""
+        buffers = self.__dict__.get("_buffers")
+        if buffers is None:
+            buffers = self.__dict__["_buffers"] = [np.empty(w.shape[1], dtype=np.float32)
+                                                   for w, _ in self.layers]
+        x = obs
+        for (w, b), act, out in zip(self.layers, self.activations, buffers, strict=True):
+            np.matmul(x, w, out=out)
+            np.add(out, b, out=out)
+            if act == "tanh":
+                np.tanh(out, out=out)
+            elif act == "relu":
+                np.maximum(out, 0.0, out=out)
+            x = out
+        if self.discrete is not None or self.squash:
+            return self._head(x.copy())
+        return np.clip(x, self.low, self.high)
+
+    def _head(self, x: np.ndarray) -> np.ndarray:
+        if self.discrete is not None:
+            splits = np.split(x, np.cumsum(self.discrete)[:-1], axis=-1)
+            return np.stack([s.argmax(axis=-1) for s in splits], axis=-1)
+        if self.squash:  # TD3 / DDPG actors end in tanh; predict() un-scales to the space
+            return self.low + 0.5 * (x + 1.0) * (self.high - self.low)
+        return np.clip(x, self.low, self.high)
+
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         x = np.asarray(obs, dtype=np.float32)
         for (w, b), act in zip(self.layers, self.activations, strict=True):
@@ -97,9 +126,4 @@ class PolicyNetwork:
                 x = np.tanh(x)
             elif act == "relu":
                 x = np.maximum(x, 0.0)
-        if self.discrete is not None:
-            splits = np.split(x, np.cumsum(self.discrete)[:-1], axis=-1)
-            return np.stack([s.argmax(axis=-1) for s in splits], axis=-1)
-        if self.squash:  # TD3 / DDPG actors end in tanh; predict() un-scales to the space
-            return self.low + 0.5 * (x + 1.0) * (self.high - self.low)
-        return np.clip(x, self.low, self.high)
+        return self._head(x)

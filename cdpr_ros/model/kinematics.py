@@ -7,11 +7,19 @@ Conventions (REFERENCE.md): cable ``i`` runs from its exit point ``a_i`` to the 
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy.optimize import linprog
 
 from cdpr_ros.model.robot import RobotDescription
-from cdpr_ros.model.tension_qp import distribute, feasible_interval, tension_line
+from cdpr_ros.model.tension_qp import (
+    distribute,
+    feasible_interval,
+    interval_point,
+    tension_line,
+    tension_line_point,
+)
 
 
 def cable_vectors(anchors: np.ndarray, position: np.ndarray) -> np.ndarray:
@@ -52,6 +60,11 @@ def distribute_tensions(
     force = np.broadcast_to(np.asarray(force, dtype=np.float64), position.shape)
     lo, hi = robot.tension_min, robot.tension_max
     mid = 0.5 * (lo + hi)
+    if robot.n_cables == 4 and position.shape == (3,):
+        one = distribute_point4(robot.anchors.tolist(), position.tolist(), force.tolist(),
+                                lo, hi, clip)
+        if one is not None:
+            return np.array(one)
     jac = jacobian(robot.anchors, position)
     if robot.n_cables == 4:
         t_p, k = tension_line(jac, force)
@@ -73,6 +86,30 @@ def distribute_tensions(
                 out[i] = mid + np.linalg.lstsq(a, f - a @ np.full(n, mid), rcond=None)[0]
         t = out.reshape(jac.shape[:-1])
     return np.clip(t, lo, hi) if clip else t
+
+
+def distribute_point4(anchors: list[list[float]], position: list[float], force: list[float],
+                      lo: float, hi: float, clip: bool) -> list[float] | None:
+    """:func:`distribute_tensions` for four cables and one position, in plain floats (the
+    controllers' per-command path: no numpy call); None where the cables are nearly coplanar
+    (the numpy path then). Equal to the numpy path to round-off (tests/test_fast_paths.py)."""
+    x, y, z = position
+    jac = []
+    for ax, ay, az in anchors:
+        dx, dy, dz = x - ax, y - ay, z - az
+        length = math.sqrt(dx * dx + dy * dy + dz * dz)
+        jac.append([dx / length, dy / length, dz / length])
+    line = tension_line_point(jac, force)
+    if line is None:
+        return None
+    (p0, p1, p2, p3), (k0, k1, k2, k3) = line
+    mid = 0.5 * (lo + hi)
+    s = (mid - p0) * k0 + (mid - p1) * k1 + (mid - p2) * k2 + (mid - p3) * k3
+    s_lo, s_hi = interval_point(line[0], line[1], [lo] * 4, [hi] * 4)
+    if s_lo <= s_hi:  # nearest mid-range within the limits, else nearest mid-range
+        s = s_lo if s < s_lo else s_hi if s > s_hi else s
+    t = [p0 + s * k0, p1 + s * k1, p2 + s * k2, p3 + s * k3]
+    return [lo if v < lo else hi if v > hi else v for v in t] if clip else t
 
 
 def static_tensions(robot: RobotDescription, position: np.ndarray) -> np.ndarray:

@@ -19,6 +19,7 @@ equally well). :class:`Distribution` says what was produced.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -27,6 +28,7 @@ from numpy.typing import ArrayLike
 QP_SOLVER = "quadprog"
 TIE_BREAK = 1e-6  # eps of the projection QP (|A|^2 is about n)
 EXACT_TOL = 1e-9  # N: a QP answer further than this from the wrench is not taken as exact
+SINGULAR_TOL = 1e-9  # |null vector| of J^T below this: nearly coplanar cables, use the SVD
 
 
 @dataclass(frozen=True)
@@ -45,11 +47,68 @@ def tension_line(jac: np.ndarray, wrench: np.ndarray) -> tuple[np.ndarray, np.nd
     """For one redundant cable (n = 4): every ``t`` with ``-J^T t = wrench`` is ``t_p + s k``.
 
     Returns the least-norm ``t_p`` (..., 4) and the unit null vector ``k`` (..., 4) of ``J^T``.
-    Batched over leading axes.
+    Batched over leading axes (pseudo-inverse and SVD: what training and evaluation ran on, so
+    their results stay bit for bit; one point goes faster through
+    :func:`tension_line_point`).
     """
     jt = -np.swapaxes(jac, -1, -2)  # (..., 3, 4)
     t_p = np.einsum("...ij,...j->...i", np.linalg.pinv(jt), wrench)
     return t_p, np.linalg.svd(jt)[2][..., -1, :]
+
+
+def tension_line_point(jac: list[list[float]], wrench: list[float]
+                       ) -> tuple[list[float], list[float]] | None:
+    """:func:`tension_line` for one point, in plain floats, closed form (no numpy call: about
+    3 us against 60 for ``pinv`` + ``svd``): ``k`` from the 3 x 3 minors of ``J^T`` (the
+    generalised cross product), ``t_p = -J (J^T J)^-1 wrench``; equal to round-off. None where
+    the cables are nearly coplanar (take :func:`tension_line` then). ``jac`` is the 4 unit
+    vectors, ``wrench`` the 3 components."""
+    (a0, a1, a2), (b0, b1, b2), (c0, c1, c2), (d0, d1, d2) = jac
+    # the 3 x 3 minors of J^T, alternating: its null vector
+    bc0, bc1, bc2 = b1 * c2 - b2 * c1, b2 * c0 - b0 * c2, b0 * c1 - b1 * c0
+    cd0, cd1, cd2 = c1 * d2 - c2 * d1, c2 * d0 - c0 * d2, c0 * d1 - c1 * d0
+    bd0, bd1, bd2 = b1 * d2 - b2 * d1, b2 * d0 - b0 * d2, b0 * d1 - b1 * d0
+    k0 = b0 * cd0 + b1 * cd1 + b2 * cd2
+    k1 = -(a0 * cd0 + a1 * cd1 + a2 * cd2)
+    k2 = a0 * bd0 + a1 * bd1 + a2 * bd2
+    k3 = -(a0 * bc0 + a1 * bc1 + a2 * bc2)
+    norm = math.sqrt(k0 * k0 + k1 * k1 + k2 * k2 + k3 * k3)
+    if not norm > SINGULAR_TOL:
+        return None
+    # J^T J = sum of u u^T, symmetric; solve (J^T J) y = wrench by its adjugate
+    g00 = a0 * a0 + b0 * b0 + c0 * c0 + d0 * d0
+    g01 = a0 * a1 + b0 * b1 + c0 * c1 + d0 * d1
+    g02 = a0 * a2 + b0 * b2 + c0 * c2 + d0 * d2
+    g11 = a1 * a1 + b1 * b1 + c1 * c1 + d1 * d1
+    g12 = a1 * a2 + b1 * b2 + c1 * c2 + d1 * d2
+    g22 = a2 * a2 + b2 * b2 + c2 * c2 + d2 * d2
+    m00, m01, m02 = g11 * g22 - g12 * g12, g02 * g12 - g01 * g22, g01 * g12 - g02 * g11
+    m11, m12, m22 = g00 * g22 - g02 * g02, g01 * g02 - g00 * g12, g00 * g11 - g01 * g01
+    det = g00 * m00 + g01 * m01 + g02 * m02
+    w0, w1, w2 = wrench
+    y0 = (m00 * w0 + m01 * w1 + m02 * w2) / det
+    y1 = (m01 * w0 + m11 * w1 + m12 * w2) / det
+    y2 = (m02 * w0 + m12 * w1 + m22 * w2) / det
+    t_p = [-(a0 * y0 + a1 * y1 + a2 * y2), -(b0 * y0 + b1 * y1 + b2 * y2),
+           -(c0 * y0 + c1 * y1 + c2 * y2), -(d0 * y0 + d1 * y1 + d2 * y2)]
+    return t_p, [k0 / norm, k1 / norm, k2 / norm, k3 / norm]
+
+
+def interval_point(t_p: list[float], k: list[float], lo: list[float], hi: list[float]
+                   ) -> tuple[float, float]:
+    """:func:`feasible_interval` for one point, in plain floats."""
+    s_lo, s_hi = -math.inf, math.inf
+    for i in range(len(t_p)):
+        ki = k[i]
+        safe = ki if ki >= 1e-12 or ki <= -1e-12 else 1e-12
+        a, b = (lo[i] - t_p[i]) / safe, (hi[i] - t_p[i]) / safe
+        if a > b:
+            a, b = b, a
+        if a > s_lo:
+            s_lo = a
+        if b < s_hi:
+            s_hi = b
+    return s_lo, s_hi
 
 
 def feasible_interval(t_p: np.ndarray, k: np.ndarray, lo: ArrayLike,
@@ -98,12 +157,23 @@ def _exact(jac: np.ndarray, w: np.ndarray, lo: np.ndarray, hi: np.ndarray,
     """Tensions nearest ``prefer`` producing ``w`` exactly within [lo, hi], or None."""
     if jac.shape[0] != 4:
         return solve_tensions(-jac.T, w, lo, hi, prefer)
-    t_p, k = tension_line(jac, w)
-    s_lo, s_hi = feasible_interval(t_p, k, lo, hi)
-    if not s_lo <= s_hi:
+    line = tension_line_point(jac.tolist(), w.tolist())
+    if line is None:
+        t_p, k = tension_line(jac, w)
+        s_lo, s_hi = feasible_interval(t_p, k, lo, hi)
+        if not s_lo <= s_hi:
+            return None
+        s = np.clip(np.einsum("i,i->", prefer - t_p, k), s_lo, s_hi)
+        return np.clip(t_p + s * k, lo, hi)
+    tp, kk = line
+    low, high = lo.tolist(), hi.tolist()
+    lo_s, hi_s = interval_point(tp, kk, low, high)
+    if not lo_s <= hi_s:
         return None
-    s = np.clip(np.einsum("i,i->", prefer - t_p, k), s_lo, s_hi)
-    return np.clip(t_p + s * k, lo, hi)
+    along = sum((q - a) * b for q, a, b in zip(prefer.tolist(), tp, kk, strict=True))
+    along = lo_s if along < lo_s else hi_s if along > hi_s else along
+    return np.array([min(max(a + along * b, x), y)
+                     for a, b, x, y in zip(tp, kk, low, high, strict=True)])
 
 
 def distribute(jac: np.ndarray, wrench: ArrayLike, lo: ArrayLike, hi: ArrayLike,

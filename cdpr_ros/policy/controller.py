@@ -175,6 +175,40 @@ class PolicyController:
                                  np.asarray(setpoint.velocity), dt)
 
     def compute(self, state: State, setpoint: Setpoint, dt: float) -> np.ndarray:
-        action = self.fast(self.observation(state, setpoint, dt))
+        if self.config.action_type != "discrete":
+            return self._compute_point(state, setpoint, dt)
+        action = self.fast.single(self.observation(state, setpoint, dt))
         return np.clip(actions_to_tensions(self.robot, self.config, action),
                        self.robot.tension_min, self.robot.tension_max)
+
+    def _compute_point(self, state: State, setpoint: Setpoint, dt: float) -> np.ndarray:
+        """:meth:`compute` for a Box policy with the observation written into a kept float32
+        buffer from plain floats and the action mapped in plain floats: the same float64
+        arithmetic, then the same float32 rounding, as ``build_observation`` and
+        ``actions_to_tensions`` (bit for bit, tests/test_fast_paths.py)."""
+        config, robot = self.config, self.robot
+        obs = self.__dict__.get("_obs")
+        if obs is None:
+            obs = self.__dict__["_obs"] = np.empty(config.obs_dim, dtype=np.float32)
+        p = np.asarray(state.position, dtype=np.float64).tolist()
+        vmax = robot.max_speed
+        values = list(p)
+        values += [-vmax if x < -vmax else vmax if x > vmax else x
+                   for x in np.asarray(state.velocity, dtype=np.float64).tolist()]
+        target = np.asarray(setpoint.position, dtype=np.float64).tolist()
+        gain = config.target_error_gain
+        values += target if gain is None else [gain * (t - q) for t, q in zip(target, p,
+                                                                           strict=True)]
+        if config.target_velocity_obs:
+            values += [-vmax if x < -vmax else vmax if x > vmax else x
+                       for x in np.asarray(setpoint.velocity, dtype=np.float64).tolist()]
+        if config.dt_obs:
+            values.append(config.dt if dt is None else dt)
+        obs[:] = values  # float64 -> float32, as astype
+        lo, hi = robot.tension_min, robot.tension_max
+        out = []
+        for a in self.fast.single(obs).tolist():
+            a = -1.0 if a < -1.0 else 1.0 if a > 1.0 else a
+            t = lo + (hi - lo) * (a + 1.0) / 2.0
+            out.append(lo if t < lo else hi if t > hi else t)
+        return np.array(out)

@@ -91,7 +91,7 @@ class ResidualPolicyController(PolicyController):
         if not (np.isfinite(dt) and dt > 0):
             raise ValueError(f"control period must be positive, got {dt}")
         base = self._base_for(dt)
-        action = np.clip(np.asarray(self.fast(self.observation(state, setpoint, dt)),
+        action = np.clip(np.asarray(self.fast.single(self.observation(state, setpoint, dt)),
                                     dtype=np.float64), -1.0, 1.0)
         tensions = base.compute(state, setpoint, dt, residual_gain(self.config, dt) * action)
         self.previous_velocity = np.array(state.velocity, dtype=np.float64)
