@@ -26,7 +26,8 @@ help:
 	@echo "make test   - lint + tests"
 	@echo "make setup  - only create/update $(VENV) and build cdpr_msgs"
 	@echo "make lint   - ruff check, mypy on the core (pyproject.toml [tool.mypy])"
-	@echo "make bench  - speed benchmarks (policy inference, env throughput, servo round trip)"
+	@echo "make bench  - speed benchmarks (controller compute, the closed loop against bare rclpy,"
+	@echo "              policy inference, env throughput, servo round trip) -> results/bench.*, loop.*"
 	@echo "make soak   - 10-minute 500 Hz soak of the graph with the recorder -> results/soak.json"
 	@echo "make clean  - remove build outputs (keeps $(VENV)); distclean also removes $(VENV)"
 
@@ -65,6 +66,7 @@ demo: setup
 # Speed figures (medians and ratios measured in one run); not part of the tests.
 bench: setup
 	$(VPY) -m bench
+	$(VPY) -m bench.loop
 
 # 10 minutes of the graph at 500 Hz with the recorder on: lost commands, rates, RSS growth
 # (results/soak.json, and the soak section of results/reliability.md). DDS kept on this host by

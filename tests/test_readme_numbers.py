@@ -231,3 +231,16 @@ def test_every_number_in_the_results_prose_is_in_the_files_it_cites():
                                  f"...{text[max(0, match.start() - 60):match.end() + 10]}...")
     assert not wrong, "\n".join(wrong)
     assert checked >= 100
+
+
+@pytest.mark.parametrize("name", ["bench.md", "loop.md"])
+def test_speed_tables_are_the_bench_files(name):
+    """The README's speed tables are results/bench.md's and results/loop.md's, row for row
+    (`make bench` rewrites both files; their numbers change with the machine and the run)."""
+    text = (REPO / "results" / name).read_text()
+    rows = [line for line in text.splitlines() if line.startswith("|")]
+    assert len(rows) > 4, name
+    start = README.index(rows[0])
+    shown = README[start:].splitlines()[:len(rows)]
+    assert shown == rows, f"README's table differs from results/{name}: rerun `make bench` " \
+                          "and copy the table"

@@ -1,0 +1,190 @@
+"""``python -m bench.loop``: the closed loop through the product's nodes against the bare
+transport, in the same run (#16).
+
+For each rate: the bare rclpy ping-pong of the same message types (``bench.pingpong``: the
+baseline), then ``sim_node`` (real time, states at the rate) + ``pid_controller`` (the rate,
+``trigger``; with ``state`` the trajectory publisher answers each state, ``sync_to_state``) +
+``trajectory_publisher`` (holding the start), each its own process. An observer
+here takes each command's middleware reception time; latency = that - the stamp of the state
+the command was computed from (the command carries it), as the ping-pong's is reply reception
+- the ping's stamp. Also: commands per second, states without a command. Medians and p99 over
+the run; the ratios product / bare. Writes ``results/loop.json`` and ``results/loop.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bench.graph_env import ROOT, isolated_env
+
+RATES = (100.0, 500.0, 1000.0)
+START = [0.5, 0.0, 1.0]
+
+
+def stats(latencies_ns: list[int] | np.ndarray) -> dict[str, float]:
+    lat = np.asarray(latencies_ns, dtype=np.float64) / 1e6
+    if lat.size == 0:
+        return {"p50_ms": float("nan"), "p99_ms": float("nan"), "count": 0}
+    return {"p50_ms": float(np.percentile(lat, 50)), "p99_ms": float(np.percentile(lat, 99)),
+            "count": int(lat.size)}
+
+
+def run_pingpong(rate: float, duration: float, env: dict[str, str]) -> dict[str, Any]:
+    python = sys.executable
+    pong = subprocess.Popen([python, "-m", "bench.pingpong", "pong"], env=env, cwd=ROOT,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        out = subprocess.run([python, "-m", "bench.pingpong", "ping", "--rate", str(rate),
+                              "--duration", str(duration)], env=env, cwd=ROOT,
+                             capture_output=True, text=True, timeout=duration + 90)
+    finally:
+        pong.send_signal(signal.SIGINT)
+        try:
+            pong.wait(10)
+        except subprocess.TimeoutExpired:  # behind on a backlog at 1 kHz: no results to lose
+            pong.kill()
+            pong.wait()
+    result = json.loads(out.stdout.strip().splitlines()[-1])
+    if "error" in result:
+        raise RuntimeError(f"ping-pong at {rate} Hz: {result['error']}")
+    return {**stats(result["latencies_ns"]), "sent": result["sent"],
+            "states_without_command": result["unanswered"],
+            "achieved_rate_hz": (result["sent"] - result["unanswered"]) / duration}
+
+
+def run_product(rate: float, duration: float, env: dict[str, str], trigger: str,
+                workdir: Path) -> dict[str, Any]:
+    from cdpr_msgs.msg import CableForces, EndEffectorState  # type: ignore[import-untyped]
+    from rclpy.serialization import deserialize_message
+
+    from cdpr_ros.orchestration.graph import Graph, GraphClient, NodeProcess, wait_until
+    from cdpr_ros.ros.contract import COMMAND_QOS, COMMAND_TOPIC, STATE_QOS, STATE_TOPIC
+    from cdpr_ros.ros.conversions import stamp_to_ns
+
+    commands: list[tuple[int, int]] = []  # (command's stamp, its reception time) ns
+    states: list[int] = []
+    state_arrivals: list[int] = []  # a state's reception here - its stamp, ns
+    with GraphClient("bench_loop_observer") as client, Graph() as graph:
+        def on_command(raw: bytes, info: dict) -> None:
+            stamp = stamp_to_ns(deserialize_message(raw, CableForces).header.stamp)
+            commands.append((stamp, int(info["received_timestamp"])))
+
+        def on_state(raw: bytes, info: dict) -> None:
+            stamp = stamp_to_ns(deserialize_message(raw, EndEffectorState).header.stamp)
+            states.append(stamp)
+            state_arrivals.append(int(info["received_timestamp"]) - stamp)
+
+        with client.lock:
+            client.node.create_subscription(CableForces, COMMAND_TOPIC,
+                                            on_command,  # type: ignore[arg-type]
+                                            COMMAND_QOS, raw=True)  # with its MessageInfo
+            client.node.create_subscription(EndEffectorState, STATE_TOPIC,
+                                            on_state,  # type: ignore[arg-type]
+                                            STATE_QOS, raw=True)
+
+        def add(name: str, params: dict[str, Any]) -> None:
+            graph.add(NodeProcess(name, env=env, log_dir=workdir, params=params))
+
+        # trigger state pairs each state with the setpoint of its stamp: the trajectory
+        # publisher then answers every state (sync_to_state), one more hop before the PID
+        add("trajectory_publisher", {"trajectory": "hold", "goal": START,
+                                     "sync_to_state": trigger == "state"})
+        add("pid_controller", {"control_rate": rate, "trigger": trigger})
+        add("sim_node", {"state_rate": rate, "expected_command_period": 1.0 / rate,
+                         "initial_position": START, "marker_rate": 0.0})
+        wait_until(lambda: len(commands) > rate, 90, "the loop closed", graph, poll=0.1)
+        time.sleep(1.0)  # settled
+        with client.lock:
+            first = len(states)
+            t0 = time.time_ns()
+        time.sleep(duration)
+        with client.lock:
+            t1 = time.time_ns()
+            window = [s for s in states[first:] if t0 <= s <= t1]
+            answered = {s for s, _ in commands}
+            latencies = [r - s for s, r in commands if t0 <= s <= t1]
+            to_state = state_arrivals[first:first + len(window)]
+        graph.check_running()
+    without = sum(1 for s in window if s not in answered)
+    hop = stats(to_state)
+    return {**stats(latencies), "states": len(window), "states_without_command": without,
+            "achieved_rate_hz": (len(window) - without) / duration,
+            "state_arrival_p50_ms": hop["p50_ms"], "state_arrival_p99_ms": hop["p99_ms"]}
+
+
+def markdown(result: dict[str, Any]) -> str:
+    info = result["machine"]
+    lines = [f"Closed loop at each rate, {result['duration_s']:g} s each, "
+             f"{info['cpu']}, {info['cores']} cores (the normal scheduler for every process). "
+             "Latency: a command's reception - the stamp of the state it answers.", "",
+             "The state column: the state's reception here - its stamp (the sim's own delay "
+             "and one hop; the ping's, stamped as it is sent, is the hop alone).", "",
+             "| rate (Hz) | loop | p50 (ms) | p99 (ms) | state p50 / p99 (ms) | commands/s | "
+             "states without a command | p50 / p99 over bare |",
+             "|---|---|---|---|---|---|---|---|"]
+    for r in result["rates"]:
+        bare = r["bare"]
+        lines.append(f"| {r['rate_hz']:g} | bare rclpy ping-pong | {bare['p50_ms']:.2f} | "
+                     f"{bare['p99_ms']:.2f} | – | {bare['achieved_rate_hz']:.0f} | "
+                     f"{bare['states_without_command']} of {bare['sent']} | – |")
+        for name, prod in r["product"].items():
+            lines.append(
+                f"| {r['rate_hz']:g} | sim_node + pid_controller (trigger {name}) | "
+                f"{prod['p50_ms']:.2f} | {prod['p99_ms']:.2f} | "
+                f"{prod['state_arrival_p50_ms']:.2f} / {prod['state_arrival_p99_ms']:.2f} | "
+                f"{prod['achieved_rate_hz']:.0f} |"
+                f" {prod['states_without_command']} of {prod['states']} | "
+                f"x{prod['p50_ms'] / bare['p50_ms']:.2f} / x{prod['p99_ms'] / bare['p99_ms']:.2f}"
+                " |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m bench.loop", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--duration", type=float, default=10.0, help="s per run")
+    parser.add_argument("--rates", type=float, nargs="+", default=list(RATES))
+    parser.add_argument("--triggers", nargs="+", default=["state", "timer"],
+                        choices=("state", "timer"))
+    parser.add_argument("--out", default=str(ROOT / "results" / "loop"),
+                        help="write <out>.json and <out>.md ('' for neither)")
+    args = parser.parse_args(argv)
+    import tempfile
+
+    from bench.__main__ import machine
+
+    env = isolated_env(log_prefix="cdpr-loop-log-")
+    os.environ.update({k: env[k] for k in ("FASTRTPS_DEFAULT_PROFILES_FILE",
+                                           "FASTDDS_DEFAULT_PROFILES_FILE",
+                                           "ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID")})
+    workdir = Path(tempfile.mkdtemp(prefix="cdpr-loop-"))
+    result: dict[str, Any] = {"machine": machine(), "duration_s": args.duration, "rates": []}
+    for rate in args.rates:
+        print(f"{rate:g} Hz: bare ping-pong ...", flush=True)
+        bare = run_pingpong(rate, args.duration, env)
+        product = {}
+        for trigger in args.triggers:
+            print(f"{rate:g} Hz: sim_node + pid_controller, trigger {trigger} ...", flush=True)
+            product[trigger] = run_product(rate, args.duration, env, trigger, workdir)
+        result["rates"].append({"rate_hz": rate, "bare": bare, "product": product})
+    text = markdown(result)
+    print(text)
+    if args.out:
+        Path(f"{args.out}.json").write_text(json.dumps(result, indent=2) + "\n")
+        Path(f"{args.out}.md").write_text("# `python -m bench.loop`\n\n" + text)
+        print(f"wrote {args.out}.json and {args.out}.md")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
