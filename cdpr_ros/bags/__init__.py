@@ -39,6 +39,7 @@ from cdpr_ros.bags.topics import (
     compile_regex,
     is_hidden_topic,
     parse_remap,
+    regex_error,
 )
 from cdpr_ros.bags.writer import COMPRESSIONS, STORAGES, BagWriter, TopicSpec
 
@@ -68,6 +69,7 @@ __all__ = [
     "interface_prefixes",
     "is_hidden_topic",
     "parse_remap",
+    "regex_error",
     "merge_by_time",
     "plan_playback",
     "playback_window",

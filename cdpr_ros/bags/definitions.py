@@ -96,6 +96,15 @@ class MessageDefinitions:
             for nested in _nested_types(desc):
                 self._collect(nested, pending)
 
+    def installed(self, msgtype: str) -> tuple[type, str, str]:
+        """(generated Python class, definition text, RIHS01 hash) of ``msgtype``, what a raw
+        subscriber that records or forwards it needs; BagError saying which is missing."""
+        cls = import_message_class(msgtype)
+        if cls is None:
+            raise BagError(f"type {msgtype} is not installed for this Python")
+        text, rihs01 = self.get(msgtype)
+        return cls, text, rihs01
+
     def _event_definition(self, msgtype: str) -> str:
         """The .srv text of a service event type, then (as in a message's definition) that of
         every message type its request and response use, each once."""

@@ -40,6 +40,18 @@ def compile_regex(pattern: str) -> re.Pattern[str] | None:
         raise BagError(f"invalid regex {pattern!r}: {exc}") from None
 
 
+def regex_error(values: dict, names: Sequence[str]) -> str | None:
+    """The first of the ``names`` parameters in ``values`` that is not a valid regex, as
+    ``name: reason``, or None."""
+    for name in names:
+        if name in values:
+            try:
+                compile_regex(values[name])
+            except BagError as exc:
+                return f"{name}: {exc}"
+    return None
+
+
 @dataclass(frozen=True)
 class TopicSelection:
     """What a recorder takes: these names (hidden ones too), names matching ``regex``

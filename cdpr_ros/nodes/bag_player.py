@@ -39,6 +39,7 @@ from cdpr_ros.bags import (
     parse_remap,
     plan_playback,
     playback_window,
+    regex_error,
 )
 from cdpr_ros.ros.params import Param, ParameterTable, topic_names_error
 from cdpr_ros.ros.runner import run_node
@@ -128,12 +129,8 @@ def validate(changes: dict[str, Any], values: dict[str, Any]) -> str | None:
         return "bag: give the bag folder or .mcap/.db3 file to play (-p bag:=PATH)"
     if merged["playback_until_sec"] and merged["playback_until_nsec"]:
         return "playback_until_sec and playback_until_nsec: give one of them, not both"
-    for name in ("regex", "exclude"):
-        if name in changes:
-            try:
-                compile_regex(changes[name])
-            except BagError as exc:
-                return f"{name}: {exc}"
+    if reason := regex_error(changes, ("regex", "exclude")):
+        return reason
     if "remap" in changes:
         try:
             parse_remap(changes["remap"], _name_error)

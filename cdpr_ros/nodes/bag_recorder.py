@@ -34,9 +34,8 @@ from cdpr_ros.bags import (
     SnapshotBuffer,
     TopicSelection,
     TopicSpec,
-    compile_regex,
-    import_message_class,
     qos_from_profile,
+    regex_error,
 )
 from cdpr_ros.ros.contract import adapted_qos
 from cdpr_ros.ros.params import Param, ParameterTable, topic_names_error
@@ -90,12 +89,8 @@ DIAGNOSTIC_NAME = "cdpr/bag_recorder"
 def validate(changes: dict[str, Any], values: dict[str, Any]) -> str | None:
     """What the table cannot check: the regex compiles, topic names are valid, and there is
     something to record (reason named by parameter, or None)."""
-    for name in ("regex", "exclude"):
-        if name in changes:
-            try:
-                compile_regex(changes[name])
-            except BagError as exc:
-                return f"{name}: {exc}"
+    if reason := regex_error(changes, ("regex", "exclude")):
+        return reason
     if "topics" in changes and (reason := topic_names_error(changes["topics"])):
         return f"topics: {reason}"
     if "services" in changes and (reason := topic_names_error(changes["services"])):
@@ -178,12 +173,8 @@ class BagRecorder(Node):
             self._subscribe(topic, types[0], [p.qos_profile for p in publishers])
 
     def _subscribe(self, topic: str, msgtype: str, offered: list[Any]) -> None:
-        msg_class = import_message_class(msgtype)
-        if msg_class is None:
-            self._skip(topic, f"type {msgtype} is not installed for this Python")
-            return
         try:
-            msgdef, rihs01 = self._defs.get(msgtype)
+            msg_class, msgdef, rihs01 = self._defs.installed(msgtype)
         except BagError as exc:
             self._skip(topic, str(exc))
             return

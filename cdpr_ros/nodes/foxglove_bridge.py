@@ -37,7 +37,7 @@ from cdpr_ros.bags import (
     MessageDefinitions,
     TopicSelection,
     compile_regex,
-    import_message_class,
+    regex_error,
 )
 from cdpr_ros.model.robot import DEFAULT_ROBOT, load_robot
 from cdpr_ros.orchestration.graph import GraphClient
@@ -139,12 +139,8 @@ class FoxgloveBridge(Node):
                 self._subscribe(topic, types[0], [p.qos_profile for p in publishers])
 
     def _subscribe(self, topic: str, msgtype: str, offered: list[Any]) -> None:
-        msg_class = import_message_class(msgtype)
-        if msg_class is None:
-            self._skip(topic, f"type {msgtype} is not installed for this Python")
-            return
         try:
-            msgdef, _ = self.defs.get(msgtype)
+            msg_class, msgdef, _ = self.defs.installed(msgtype)
         except BagError as exc:
             self._skip(topic, str(exc))
             return
@@ -316,12 +312,7 @@ class _Listener(foxglove.ServerListener):
 
 
 def _validate(changes: dict[str, Any], values: dict[str, Any]) -> str | None:
-    for name in ("regex", "exclude", "parameter_nodes"):
-        try:
-            compile_regex(values[name])
-        except BagError as exc:
-            return f"{name}: {exc}"
-    return None
+    return regex_error(values, ("regex", "exclude", "parameter_nodes"))
 
 
 def main() -> int:
