@@ -225,3 +225,24 @@ def test_bridge_serves_the_live_graph_parameters_and_services(graph, client):
     finally:
         fox.close()
     graph.check_running()
+
+
+@pytest.mark.ros
+def test_a_port_in_use_is_one_line_and_exit_1(ros_env):
+    import socket
+    import subprocess
+
+    from cdpr_ros.orchestration.graph import executable
+
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        run = subprocess.run([str(executable("foxglove_bridge")), "--ros-args", "-p",
+                              f"port:={port}"], env=ros_env, capture_output=True, text=True,
+                             timeout=60)
+    out = (run.stdout + run.stderr).strip()
+    assert run.returncode == 1, out
+    assert out.splitlines() == [f"[foxglove_bridge] error: cannot serve on 127.0.0.1:{port}: "
+                                "FoxgloveError: Failed to bind port: Address already in use "
+                                "(os error 98)"], out

@@ -107,13 +107,17 @@ class FoxgloveBridge(Node):
         self.state_topic = self.resolve_topic_name(STATE_TOPIC)
         self.command_topic = self.resolve_topic_name(COMMAND_TOPIC)
         self.setpoint_topic = self.resolve_topic_name(SETPOINT_TOPIC)
-        self.graph = GraphClient(f"{self.get_name()}_calls")  # parameter and service calls
         self.scene_channel = foxglove.channels.SceneUpdateChannel(SCENE_TOPIC)
-        self.server = foxglove.start_server(
-            name="cdpr_ros", host=values["host"], port=values["port"],
-            capabilities=[Capability.Parameters, Capability.Services],
-            server_listener=_Listener(self), supported_encodings=["cdr", "json"],
-            services=[self._service(name) for name in values["services"]])
+        try:
+            self.server = foxglove.start_server(
+                name="cdpr_ros", host=values["host"], port=values["port"],
+                capabilities=[Capability.Parameters, Capability.Services],
+                server_listener=_Listener(self), supported_encodings=["cdr", "json"],
+                services=[self._service(name) for name in values["services"]])
+        except Exception as exc:  # the SDK's FoxgloveError: a port in use, a bad address
+            raise ValueError(f"cannot serve on {values['host']}:{values['port']}: "
+                             f"{' '.join(str(exc).split())}") from None
+        self.graph = GraphClient(f"{self.get_name()}_calls")  # parameter and service calls
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(values["discovery_period"], self._discover, clock=steady)
         self.create_timer(1.0 / values["scene_rate"], self._publish_scene, clock=steady)
