@@ -246,3 +246,17 @@ def test_a_port_in_use_is_one_line_and_exit_1(ros_env):
     assert out.splitlines() == [f"[foxglove_bridge] error: cannot serve on 127.0.0.1:{port}: "
                                 "FoxgloveError: Failed to bind port: Address already in use "
                                 "(os error 98)"], out
+
+
+def test_the_demo_leaves_the_live_view_off_when_its_port_is_taken():
+    """make demo checks its port first: a taken one turns the live view off with a line, not
+    the whole demo (the bridge would exit and take the graph down)."""
+    import socket
+
+    from cdpr_ros.orchestration.demo import port_free
+
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        assert not port_free(taken.getsockname()[1])
+    assert port_free(0)

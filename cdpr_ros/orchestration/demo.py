@@ -185,6 +185,18 @@ def plot(path: Path, rows: list[dict]) -> None:
     plt.close(fig)
 
 
+def port_free(port: int) -> bool:
+    """Whether a TCP server could listen on 127.0.0.1:``port`` now (0: always)."""
+    import socket
+
+    with socket.socket() as probe:
+        try:
+            probe.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
+
+
 def bridge_url(log: Path | None) -> str | None:
     """The WebSocket URL foxglove_bridge logged on start, once it has."""
     if log is None or not log.is_file():
@@ -236,7 +248,10 @@ def run(out: Path, policy: str = "ppo_residual", duration: float = 60.0,
         graph.add(NodeProcess("command_arbiter",
                               params={"controllers": ["pid", policy]}, **common))
         bridge = None
-        if foxglove_port >= 0:
+        if foxglove_port >= 0 and not port_free(foxglove_port):
+            print(f"live view off: port {foxglove_port} on 127.0.0.1 is in use "
+                  "(--foxglove-port 0 takes a free one)", file=sys.stderr)
+        elif foxglove_port >= 0:
             bridge = graph.add(NodeProcess("foxglove_bridge", log_dir=out / "logs",
                                            params={"port": foxglove_port}))
         wait_until(lambda: len(commands) > 5 and len(states_raw) > 5, 60, "the graph to come up",
