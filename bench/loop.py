@@ -2,9 +2,11 @@
 transport, in the same run (#16).
 
 For each rate: the bare rclpy ping-pong of the same message types (``bench.pingpong``: the
-baseline), then ``sim_node`` (real time, states at the rate) + ``pid_controller`` (the rate,
-``trigger``; with ``state`` the trajectory publisher answers each state, ``sync_to_state``) +
-``trajectory_publisher`` (holding the start), each its own process. An observer
+baseline), then ``sim_node`` (real time, states at the rate) + a controller (``pid_controller``
+or ``policy_controller`` with ``trpo``, at the rate, ``trigger`` timer or state; with state the
+trajectory publisher answers each state, ``sync_to_state``) + ``trajectory_publisher``
+(holding the start), each its own process, every node on the ``events`` or ``single``
+executor (``CDPR_EXECUTOR``). An observer
 here takes each command's middleware reception time; latency = that - the stamp of the state
 the command was computed from (the command carries it), as the ping-pong's is reply reception
 - the ping's stamp. Also: commands per second, states without a command. Medians and p99 over
@@ -62,8 +64,22 @@ def run_pingpong(rate: float, duration: float, env: dict[str, str]) -> dict[str,
             "achieved_rate_hz": (result["sent"] - result["unanswered"]) / duration}
 
 
-def run_product(rate: float, duration: float, env: dict[str, str], trigger: str,
+VARIANTS = ("pid/timer/events", "pid/state/events", "pid/timer/single", "trpo/timer/events")
+"""The default product runs: controller / trigger / executor (``CDPR_EXECUTOR`` of every node)."""
+CONTROLLERS = {"pid": ("pid_controller", {}),
+               "trpo": ("policy_controller", {"policy": "trpo"})}
+
+
+def run_product(rate: float, duration: float, env: dict[str, str], variant: str,
                 workdir: Path) -> dict[str, Any]:
+    """One run of the product's loop: ``variant`` is controller/trigger/executor."""
+    controller, trigger, executor = variant.split("/")
+    if controller not in CONTROLLERS or trigger not in ("timer", "state") or \
+            executor not in ("events", "single"):
+        raise ValueError(f"variant {variant!r}: expected controller/trigger/executor with "
+                         f"controller in {sorted(CONTROLLERS)}, trigger timer|state, executor "
+                         "events|single")
+    env = {**env, "CDPR_EXECUTOR": executor}
     from cdpr_msgs.msg import CableForces, EndEffectorState  # type: ignore[import-untyped]
     from rclpy.serialization import deserialize_message
 
@@ -99,7 +115,8 @@ def run_product(rate: float, duration: float, env: dict[str, str], trigger: str,
         # publisher then answers every state (sync_to_state), one more hop before the PID
         add("trajectory_publisher", {"trajectory": "hold", "goal": START,
                                      "sync_to_state": trigger == "state"})
-        add("pid_controller", {"control_rate": rate, "trigger": trigger})
+        exe, extra = CONTROLLERS[controller]
+        add(exe, {"control_rate": rate, "trigger": trigger, **extra})
         add("sim_node", {"state_rate": rate, "expected_command_period": 1.0 / rate,
                          "initial_position": START, "marker_rate": 0.0})
         wait_until(lambda: len(commands) > rate, 90, "the loop closed", graph, poll=0.1)
@@ -138,8 +155,9 @@ def markdown(result: dict[str, Any]) -> str:
                      f"{bare['p99_ms']:.2f} | – | {bare['achieved_rate_hz']:.0f} | "
                      f"{bare['states_without_command']} of {bare['sent']} | – |")
         for name, prod in r["product"].items():
+            who, trigger, executor = name.split("/")
             lines.append(
-                f"| {r['rate_hz']:g} | sim_node + pid_controller (trigger {name}) | "
+                f"| {r['rate_hz']:g} | sim_node + {who} ({trigger} trigger, {executor}) | "
                 f"{prod['p50_ms']:.2f} | {prod['p99_ms']:.2f} | "
                 f"{prod['state_arrival_p50_ms']:.2f} / {prod['state_arrival_p99_ms']:.2f} | "
                 f"{prod['achieved_rate_hz']:.0f} |"
@@ -154,8 +172,10 @@ def main(argv: list[str] | None = None) -> int:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--duration", type=float, default=10.0, help="s per run")
     parser.add_argument("--rates", type=float, nargs="+", default=list(RATES))
-    parser.add_argument("--triggers", nargs="+", default=["state", "timer"],
-                        choices=("state", "timer"))
+    parser.add_argument("--variants", nargs="+", default=list(VARIANTS),
+                        help="product runs, each controller/trigger/executor (controller: "
+                        f"{', '.join(CONTROLLERS)}; trigger: timer, state; executor: events, "
+                        "single)")
     parser.add_argument("--out", default=str(ROOT / "results" / "loop"),
                         help="write <out>.json and <out>.md ('' for neither)")
     args = parser.parse_args(argv)
@@ -173,9 +193,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{rate:g} Hz: bare ping-pong ...", flush=True)
         bare = run_pingpong(rate, args.duration, env)
         product = {}
-        for trigger in args.triggers:
-            print(f"{rate:g} Hz: sim_node + pid_controller, trigger {trigger} ...", flush=True)
-            product[trigger] = run_product(rate, args.duration, env, trigger, workdir)
+        for variant in args.variants:
+            print(f"{rate:g} Hz: {variant} ...", flush=True)
+            product[variant] = run_product(rate, args.duration, env, variant, workdir)
         result["rates"].append({"rate_hz": rate, "bare": bare, "product": product})
     text = markdown(result)
     print(text)
