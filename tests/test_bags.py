@@ -14,6 +14,7 @@ import shutil
 import sqlite3
 import subprocess
 import time
+from collections import deque
 from pathlib import Path
 
 import numpy as np
@@ -36,7 +37,7 @@ from cdpr_ros.bags import (
     BagWriter,
     MessageDefinitions,
     PlaybackClock,
-    ReadAhead,
+    Prefetch,
     SnapshotBuffer,
     TopicSelection,
     TopicSpec,
@@ -616,17 +617,17 @@ def test_merge_by_time_interleaves_bags_and_tags_them():
                       (1, 30, b"b1"), (1, 40, b"b2")]
 
 
-def test_read_ahead_pays_a_slow_read_before_the_item_is_due():
-    """A split file opened (a slow item of the source) costs the consumer nothing once the
-    reader is ahead of it; read inline (before), the consumer waited the whole stall."""
+def test_prefetch_pays_a_slow_read_while_waiting_not_when_the_item_is_due():
+    """A split file opened (a slow item of the source) is read by fill() while the consumer
+    waits; its next() then costs nothing. Read inline (before), it waited the whole stall."""
     def source():
         for i in range(20):
             if i == 10:
                 time.sleep(0.2)  # opening the next split
             yield i
 
-    ahead = ReadAhead(source(), depth=100)
-    time.sleep(0.4)  # the consumer's items are not due yet: the reader runs ahead
+    ahead = Prefetch(source(), depth=100)
+    ahead.fill(time.monotonic_ns() + 2_000_000_000)  # the wait before the first item is due
     waits = []
     for _ in range(20):
         t = time.perf_counter()
@@ -634,23 +635,25 @@ def test_read_ahead_pays_a_slow_read_before_the_item_is_due():
         waits.append(time.perf_counter() - t)
     with pytest.raises(StopIteration):
         next(ahead)
-    ahead.close()
     assert max(waits) < 0.05, waits
 
 
-def test_read_ahead_hands_on_errors_and_stops_on_close():
+def test_prefetch_stops_at_its_deadline_and_depth_and_raises_where_it_reads():
+    clock = iter(range(0, 10**6, 10))  # 10 ns per call to now()
+    ahead = Prefetch(iter(range(100)), depth=50, now=lambda: next(clock))
+    ahead.fill(35)  # now() = 0, 10, 20, 30 are before it: four items read, then 40 is not
+    assert ahead._buffer == deque([0, 1, 2, 3])
+    ahead.fill(10**9)
+    assert len(ahead._buffer) == 50  # the depth
+    assert list(ahead) == list(range(100))  # the buffer first, then read inline
+
     def failing():
         yield 1
         raise BagError("cannot read messages from x: broken chunk")
 
-    ahead = ReadAhead(failing())
-    assert next(ahead) == 1
+    broken = Prefetch(failing())
     with pytest.raises(BagError, match="broken chunk"):
-        next(ahead)
-    endless = ReadAhead(iter(int, 1), depth=5)  # 0, 0, 0, ... forever
-    assert next(endless) == 0
-    endless.close()
-    assert not endless._thread.is_alive()
+        broken.fill(time.monotonic_ns() + 10**9)
 
 
 # ---- the bag nodes' parameter tables and config files ------------------------------------------

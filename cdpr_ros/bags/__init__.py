@@ -24,7 +24,7 @@ from cdpr_ros.bags.metadata import ACTIVE_DIR, EMPTY_START, split_files
 from cdpr_ros.bags.playback import (
     PlaybackClock,
     PlaybackPlan,
-    ReadAhead,
+    Prefetch,
     merge_by_time,
     plan_playback,
     playback_window,
@@ -55,7 +55,7 @@ __all__ = [
     "MessageDefinitions",
     "PlaybackClock",
     "PlaybackPlan",
-    "ReadAhead",
+    "Prefetch",
     "SnapshotBuffer",
     "TopicSelection",
     "TopicSpec",

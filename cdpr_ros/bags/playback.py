@@ -4,10 +4,10 @@ bag time to monotonic time through rate changes and pauses."""
 from __future__ import annotations
 
 import heapq
-import queue
 import re
 import threading
 import time
+from collections import deque
 from collections.abc import Callable, Collection, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Generic, TypeVar
@@ -136,55 +136,36 @@ def _tag(index: int, stream: Iterable[Message]) -> Iterator[tuple[int, Message]]
         yield index, message
 
 
-class ReadAhead(Generic[T]):
-    """Items of ``source`` read by a thread of its own, up to ``depth`` ahead of the consumer:
-    what reading costs (a split file opened, its index read) is paid before an item is due,
-    not when it is. ``close`` stops the thread and waits for it, so ``source`` can be used
-    again (a seek opens a new iterator on the same reader). An error in ``source`` is raised
-    by the consumer's next ``next``."""
+class Prefetch(Generic[T]):
+    """Items of ``source`` read ahead by their consumer itself, while it waits anyway: the
+    player calls :meth:`fill` before it sleeps until a message is due, up to a deadline short
+    of that, so what reading costs (a split file opened, its index read: about 1 ms here) is
+    paid while nothing is due. No thread: a reader thread competing for the GIL delayed due
+    messages (playback timing p99 from 0.3 to 2 ms in the tests). An error of ``source`` is
+    raised where it is read, by :meth:`fill` or ``next``."""
 
-    _END = object()
+    def __init__(self, source: Iterable[T], depth: int = 1000,
+                 now: Callable[[], int] = time.monotonic_ns) -> None:
+        self._items = iter(source)
+        self._buffer: deque[T] = deque()
+        self._depth = depth
+        self._now = now
+        self._ended = False
 
-    def __init__(self, source: Iterable[T], depth: int = 1000) -> None:
-        self._queue: queue.Queue[object] = queue.Queue(maxsize=depth)
-        self._stop = threading.Event()
-        self._error: BaseException | None = None
-        self._thread = threading.Thread(target=self._fill, args=(iter(source),),
-                                        name="bag_read_ahead", daemon=True)
-        self._thread.start()
-
-    def _fill(self, items: Iterator[T]) -> None:
-        try:
-            for item in items:
-                while not self._stop.is_set():
-                    try:
-                        self._queue.put(item, timeout=0.05)
-                        break
-                    except queue.Full:
-                        continue
-                if self._stop.is_set():
-                    return
-        except BaseException as exc:  # handed to the consumer
-            self._error = exc
-        while not self._stop.is_set():
+    def fill(self, deadline_ns: int) -> None:
+        """Read ahead until ``deadline_ns`` (monotonic), ``depth`` items or the end."""
+        while not self._ended and len(self._buffer) < self._depth and self._now() < deadline_ns:
             try:
-                self._queue.put(self._END, timeout=0.05)
-                return
-            except queue.Full:
-                continue
+                self._buffer.append(next(self._items))
+            except StopIteration:
+                self._ended = True
 
-    def __iter__(self) -> ReadAhead[T]:
+    def __iter__(self) -> Prefetch[T]:
         return self
 
     def __next__(self) -> T:
-        item = self._queue.get()
-        if item is self._END:
-            self._queue.put(self._END)  # a second next() ends too
-            if self._error is not None:
-                raise self._error
+        if self._buffer:
+            return self._buffer.popleft()
+        if self._ended:
             raise StopIteration
-        return item  # type: ignore[return-value]
-
-    def close(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=5.0)
+        return next(self._items)

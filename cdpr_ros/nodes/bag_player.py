@@ -31,7 +31,7 @@ from cdpr_ros.bags import (
     BagError,
     BagReader,
     PlaybackClock,
-    ReadAhead,
+    Prefetch,
     absolute_topic,
     compile_regex,
     import_message_class,
@@ -53,10 +53,8 @@ REALTIME_PRIORITY = 10  # SCHED_FIFO priority of the playback thread with realti
 # resent only if the writer still holds it, which a latched depth-1 topic no longer does
 MATCH_GRACE = 0.5
 READ_AHEAD = 1000  # messages read before they are due (split files opened ahead of time)
+PREFETCH_MARGIN_NS = 3_000_000  # read ahead only until this long before the next message
 BURST_TIMEOUT = 10.0  # s a ~/burst or ~/play_next call waits for its messages
-# The GIL switch interval: the read-ahead thread yields the GIL to the playback thread within
-# this (CPython's default 5 ms would let it delay a due message that long).
-SWITCH_INTERVAL = 0.0005
 DUE, STOPPED, SEEK = "due", "stopped", "seek"
 
 PARAMETERS = ParameterTable(
@@ -168,6 +166,7 @@ class BagPlayer(Node):
                 bag.close()
             raise
         self._seek_to: int | None = None
+        self._prefetch: Prefetch[Any] | None = None
         self._burst_lock = threading.Lock()
         self._burst_left = 0
         self._burst_done = 0
@@ -263,7 +262,6 @@ class BagPlayer(Node):
         # what p99 playback timing measured once the package had grown a few modules.
         gc.collect()
         gc.freeze()
-        sys.setswitchinterval(SWITCH_INTERVAL)
         if self._realtime:
             self._make_realtime()
         ok = False
@@ -364,19 +362,21 @@ class BagPlayer(Node):
                     published += 1
                     self._count_burst(stamp)
             finally:
-                stream.close()
+                self._prefetch = None
             if seek is None:
                 return published
             position = max(seek, self._start)
             self._play_clock.restart(position)  # paused stays paused, at the new time
             self.get_logger().info(f"seek to {position} ns")
 
-    def _stream(self, start: int) -> ReadAhead[tuple[int, tuple[Any, int, bytes]]]:
-        """The messages of every bag from ``start``, merged by time, read ahead."""
+    def _stream(self, start: int) -> Prefetch[tuple[int, tuple[Any, int, bytes]]]:
+        """The messages of every bag from ``start``, merged by time, read ahead while the
+        playback waits (:meth:`_sleep_until`)."""
         order = [i for i, conns in enumerate(self._conns) if conns]  # no connections: all
         merged = merge_by_time([self._bags[i].messages(self._conns[i], start, self._stop_at)
                                 for i in order])
-        return ReadAhead(((order[k], m) for k, m in merged), READ_AHEAD)
+        self._prefetch = Prefetch(((order[k], m) for k, m in merged), READ_AHEAD)
+        return self._prefetch
 
     def _sleep_until(self, stamp: int) -> str:
         """Wait until bag time ``stamp`` is due, publishing /clock meanwhile: DUE, or STOPPED,
@@ -399,6 +399,13 @@ class BagPlayer(Node):
                 while time.monotonic_ns() < due:
                     pass
                 return STOPPED if self._stop.is_set() else DUE
+            prefetch = self._prefetch
+            if prefetch is not None:  # read ahead while nothing is due
+                prefetch.fill(now + int(PAUSED_POLL * 1e9) if due is None
+                              else due - PREFETCH_MARGIN_NS)
+                now = time.monotonic_ns()
+                if due is not None and now >= due:
+                    return DUE
             wait = PAUSED_POLL if due is None else (due - now - self._spin_ns) / 1e9
             if clock_due:
                 if now >= self._next_clock:

@@ -41,7 +41,7 @@ from cdpr_ros.bags import (
 )
 from cdpr_ros.model.robot import DEFAULT_ROBOT, load_robot
 from cdpr_ros.orchestration.graph import GraphClient
-from cdpr_ros.ros.contract import COMMAND_TOPIC, SETPOINT_TOPIC, STATE_TOPIC, adapted_qos
+from cdpr_ros.ros.contract import SETPOINT_TOPIC, STATE_TOPIC, adapted_qos
 from cdpr_ros.ros.conversions import xyz
 from cdpr_ros.ros.params import Param, ParameterTable
 from cdpr_ros.ros.runner import run_node
@@ -105,7 +105,6 @@ class FoxgloveBridge(Node):
         self.subs: dict[str, Subscription] = {}
         self.skipped: set[str] = set()
         self.state_topic = self.resolve_topic_name(STATE_TOPIC)
-        self.command_topic = self.resolve_topic_name(COMMAND_TOPIC)
         self.setpoint_topic = self.resolve_topic_name(SETPOINT_TOPIC)
         self.scene_channel = foxglove.channels.SceneUpdateChannel(SCENE_TOPIC)
         try:
@@ -151,8 +150,7 @@ class FoxgloveBridge(Node):
         channel = foxglove.Channel(topic, message_encoding="cdr", schema=foxglove.Schema(
             name=msgtype, encoding="ros2msg", data=msgdef.encode()))
         self.channels[topic] = channel
-        decode = msg_class if topic in (self.state_topic, self.command_topic,
-                                        self.setpoint_topic) else None
+        decode = msg_class if topic in (self.state_topic, self.setpoint_topic) else None
         self.subs[topic] = self.create_subscription(
             msg_class, topic, lambda data, t=topic: self._on_message(t, data, decode),
             adapted_qos(offered, SUBSCRIPTION_DEPTH), raw=True)
