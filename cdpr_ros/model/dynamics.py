@@ -29,6 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cdpr_ros.model.fine_kernel import verlet_sub_steps
 from cdpr_ros.model.kinematics import cable_force, jacobian
 from cdpr_ros.model.robot import RobotDescription
 
@@ -71,7 +72,27 @@ def step_fine(
     physics_dt: float = 1e-3,
     mass: float | np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Integrate ``dt`` seconds with velocity-Verlet sub-steps no longer than ``physics_dt``."""
+    """Integrate ``dt`` seconds with velocity-Verlet sub-steps no longer than ``physics_dt``
+    (the compiled kernel of :mod:`cdpr_ros.model.fine_kernel`)."""
+    n_sub = max(1, int(np.ceil(dt / physics_dt - 1e-9)))
+    p = np.asarray(position, dtype=np.float64)
+    m = robot.mass if mass is None else mass
+    inv_m = np.broadcast_to(1.0 / np.asarray(m, dtype=np.float64).reshape(-1), p.shape[:1])
+    return verlet_sub_steps(p, velocity, tensions, robot.anchors, robot.gravity_vector,
+                            inv_m, n_sub, dt / n_sub)
+
+
+def step_fine_numpy(
+    robot: RobotDescription,
+    position: np.ndarray,
+    velocity: np.ndarray,
+    tensions: np.ndarray,
+    dt: float,
+    physics_dt: float = 1e-3,
+    mass: float | np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`step_fine` as numpy array code: the reference the compiled kernel is tested
+    equal to (bit for bit), and what it replaced."""
     n_sub = max(1, int(np.ceil(dt / physics_dt - 1e-9)))
     h = dt / n_sub
     m = robot.mass if mass is None else mass

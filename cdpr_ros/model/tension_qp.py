@@ -20,7 +20,9 @@ equally well). :class:`Distribution` says what was produced.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -63,6 +65,27 @@ def tension_line_point(jac: list[list[float]], wrench: list[float]
     generalised cross product), ``t_p = -J (J^T J)^-1 wrench``; equal to round-off. None where
     the cables are nearly coplanar (take :func:`tension_line` then). ``jac`` is the 4 unit
     vectors, ``wrench`` the 3 components."""
+    k, norm = _null_vector(jac, math.sqrt)
+    if not norm > SINGULAR_TOL:
+        return None
+    return _least_norm(jac, wrench), [k_i / norm for k_i in k]
+
+
+def tension_line_closed(jac: np.ndarray, wrench: np.ndarray
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`tension_line_point`'s closed form over a batch (``jac`` (N, 4, 3), ``wrench``
+    (N, 3)), the same arithmetic elementwise: ``t_p`` (N, 4), unit ``k`` (N, 4) and whether
+    each point is regular (``|k| > SINGULAR_TOL``; elsewhere ``k`` is not to be used)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        columns = np.moveaxis(jac, 0, -1)
+        k, norm = _null_vector(columns, np.sqrt)
+        t_p = _least_norm(columns, np.moveaxis(wrench, 0, -1))
+        return np.stack(t_p, axis=-1), np.stack(k, axis=-1) / norm[:, None], norm > SINGULAR_TOL
+
+
+def _null_vector(jac: Any, sqrt: Callable[[Any], Any]) -> tuple[list[Any], Any]:
+    """The null vector ``k`` of ``J^T`` before normalising, and ``|k|``; ``jac`` indexes as
+    [cable][axis], each entry a float or an array."""
     (a0, a1, a2), (b0, b1, b2), (c0, c1, c2), (d0, d1, d2) = jac
     # the 3 x 3 minors of J^T, alternating: its null vector
     bc0, bc1, bc2 = b1 * c2 - b2 * c1, b2 * c0 - b0 * c2, b0 * c1 - b1 * c0
@@ -72,9 +95,13 @@ def tension_line_point(jac: list[list[float]], wrench: list[float]
     k1 = -(a0 * cd0 + a1 * cd1 + a2 * cd2)
     k2 = a0 * bd0 + a1 * bd1 + a2 * bd2
     k3 = -(a0 * bc0 + a1 * bc1 + a2 * bc2)
-    norm = math.sqrt(k0 * k0 + k1 * k1 + k2 * k2 + k3 * k3)
-    if not norm > SINGULAR_TOL:
-        return None
+    return [k0, k1, k2, k3], sqrt(k0 * k0 + k1 * k1 + k2 * k2 + k3 * k3)
+
+
+def _least_norm(jac: Any, wrench: Any) -> list[Any]:
+    """``t_p = -J (J^T J)^-1 wrench``; ``jac`` as in :func:`_null_vector`, ``wrench`` indexes
+    as [axis]."""
+    (a0, a1, a2), (b0, b1, b2), (c0, c1, c2), (d0, d1, d2) = jac
     # J^T J = sum of u u^T, symmetric; solve (J^T J) y = wrench by its adjugate
     g00 = a0 * a0 + b0 * b0 + c0 * c0 + d0 * d0
     g01 = a0 * a1 + b0 * b1 + c0 * c1 + d0 * d1
@@ -89,9 +116,8 @@ def tension_line_point(jac: list[list[float]], wrench: list[float]
     y0 = (m00 * w0 + m01 * w1 + m02 * w2) / det
     y1 = (m01 * w0 + m11 * w1 + m12 * w2) / det
     y2 = (m02 * w0 + m12 * w1 + m22 * w2) / det
-    t_p = [-(a0 * y0 + a1 * y1 + a2 * y2), -(b0 * y0 + b1 * y1 + b2 * y2),
-           -(c0 * y0 + c1 * y1 + c2 * y2), -(d0 * y0 + d1 * y1 + d2 * y2)]
-    return t_p, [k0 / norm, k1 / norm, k2 / norm, k3 / norm]
+    return [-(a0 * y0 + a1 * y1 + a2 * y2), -(b0 * y0 + b1 * y1 + b2 * y2),
+            -(c0 * y0 + c1 * y1 + c2 * y2), -(d0 * y0 + d1 * y1 + d2 * y2)]
 
 
 def interval_point(t_p: list[float], k: list[float], lo: list[float], hi: list[float]
