@@ -43,6 +43,7 @@ setup(
             'state_estimator = cdpr_ros.nodes.state_estimator:main',
             'servo_driver = cdpr_ros.nodes.servo_driver:main',
             'foxglove_bridge = cdpr_ros.nodes.foxglove_bridge:main',
+            'compose = cdpr_ros.nodes.compose:main',
             'cdpr-eval = cdpr_ros.cli.eval:main',
             'cdpr-train = cdpr_ros.cli.train:main',
             'cdpr-bag = cdpr_ros.cli.bag:main',

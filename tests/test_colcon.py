@@ -35,7 +35,7 @@ CONSOLE_SCRIPTS = [
     'sim_node', 'pid_controller', 'model_based_controller', 'policy_controller',
     'trajectory_publisher',
     'command_arbiter', 'bag_recorder', 'bag_player', 'state_estimator', 'servo_driver',
-    'foxglove_bridge', 'cdpr-eval', 'cdpr-train', 'cdpr-bag',
+    'foxglove_bridge', 'cdpr-eval', 'cdpr-train', 'cdpr-bag', 'compose',
 ]
 
 
@@ -112,7 +112,8 @@ def test_colcon_install_has_the_data(colcon_ws):
 
 
 def test_every_console_script_is_tested():
-    assert set(console_scripts()) == set(CONSOLE_SCRIPTS) == set(NODE_ARGS) | set(CLIS)
+    assert set(console_scripts()) == set(CONSOLE_SCRIPTS) == set(NODE_ARGS) | set(CLIS) | {
+        'compose'}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -351,3 +352,18 @@ def test_demo_launch_file_runs_with_launch_ros(colcon_ws, _ros_isolation, tmp_pa
     assert min(got.values()) >= 5, f'messages {got} within {COME_UP_S} s:\n{log}'
     assert returncode is not None, f'launch did not stop on SIGINT:\n{log}'
     assert (bag / 'metadata.yaml').is_file(), f'the bag_recorder closed no bag in {bag}:\n{log}'
+
+
+def test_installed_compose_from_install_alone(colcon_ws, _ros_isolation, tmp_path):
+    """The composed-mode container is installed: named nodes it does not know are a one-line
+    error (exit 2), and it imports from install/ alone."""
+    ws, _ = colcon_ws
+    env = no_checkout_env(_run_env(colcon_ws, _ros_isolation))
+    exe_path = ws / 'install' / 'cdpr_ros' / 'lib' / 'cdpr_ros' / 'compose'
+    imports = tmp_path / 'imports'
+    out = subprocess.run(sourced(f'{exe_path} sim_node bogus_node', imports), cwd=ws, env=env,
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 2, out.stderr[-4000:]
+    assert "cannot compose 'bogus_node'" in out.stderr, out.stderr[-2000:]
+    module = console_scripts()['compose'].split(':')[0]
+    assert import_errors(imports, ws / 'install' / 'cdpr_ros', module) == []

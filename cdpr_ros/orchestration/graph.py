@@ -18,6 +18,8 @@ from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import IO, Any
 
+import yaml
+
 
 def executable(name: str) -> Path:
     """Path of an installed cdpr_ros executable: beside this Python, else on PATH."""
@@ -45,15 +47,17 @@ class NodeProcess:
     """One node process. ``stop()`` sends SIGINT, then SIGTERM, then SIGKILL.
 
     ``prefix`` goes before the executable, e.g. ``["ip", "netns", "exec", "robot"]`` to run the
-    node in a network namespace (a prefix that execs the command keeps the signals working).
+    node in a network namespace (a prefix that execs the command keeps the signals working);
+    ``arguments`` between it and ``--ros-args`` (``compose``: the node names).
     """
 
     def __init__(self, name: str, *, params_file: Path | None = None,
                  params: dict[str, Any] | None = None, remaps: dict[str, str] | None = None,
                  node_name: str | None = None, env: dict[str, str] | None = None,
-                 log_dir: Path | None = None, prefix: Sequence[str] = ()) -> None:
+                 log_dir: Path | None = None, prefix: Sequence[str] = (),
+                 arguments: Sequence[str] = ()) -> None:
         self.name = name
-        args = [*prefix, str(executable(name)), "--ros-args"]
+        args = [*prefix, str(executable(name)), *arguments, "--ros-args"]
         if node_name:
             args += ["-r", f"__node:={node_name}"]
         if params_file is not None:
@@ -100,6 +104,23 @@ class NodeProcess:
         if self.log_path is None or not self.log_path.is_file():
             return ""
         return self.log_path.read_text(errors="replace")
+
+
+class _NoAliases(yaml.SafeDumper):
+    """rcl's params parser refuses YAML aliases: a value given twice is written twice."""
+
+    def ignore_aliases(self, data: Any) -> bool:
+        return True
+
+
+def composed(params: dict[str, dict[str, Any]], params_file: Path, **kwargs: Any
+             ) -> NodeProcess:
+    """One ``compose`` process running the nodes named in ``params`` (node -> its parameters,
+    in that order), the parameters written to ``params_file`` as one section per node."""
+    sections = {name: {"ros__parameters": values} for name, values in params.items()}
+    params_file.parent.mkdir(parents=True, exist_ok=True)
+    params_file.write_text(yaml.dump(sections, Dumper=_NoAliases, sort_keys=False))
+    return NodeProcess("compose", arguments=list(params), params_file=params_file, **kwargs)
 
 
 class Graph:

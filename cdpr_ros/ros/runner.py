@@ -1,4 +1,5 @@
-"""Run one node: rclpy init, the executor, Ctrl-C / SIGTERM, one-line start-up errors."""
+"""Run one node (or several composed in one process): rclpy init, the executor, Ctrl-C /
+SIGTERM, one-line start-up errors."""
 
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ import yaml
 from rclpy.node import Node
 
 from cdpr_ros.ros.introspection import apply_service_introspection
-from cdpr_ros.ros.scheduling import apply_thread_priority
+from cdpr_ros.ros.scheduling import THREAD_PRIORITY, apply_thread_priority
 from cdpr_ros.ros.shutdown import ShutdownGuard
 
 
@@ -73,6 +74,16 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
     from then on :class:`~cdpr_ros.ros.shutdown.ShutdownGuard` bounds the rest: the node's
     ``close`` first, then the DDS teardown, and a hard exit if that is stuck.
     """
+    return run_nodes([factory], args)
+
+
+def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = None,
+              names: Sequence[str] = ()) -> int:
+    """:func:`run_node` for several nodes in this one process, on one executor (composed mode,
+    as ROS 2 components run): made in order, closed in reverse order. Each takes the
+    command line's ``--ros-args`` (a params file's sections by node name; ``-p`` reaches every
+    node); the highest ``thread_priority`` asked for is the process's. ``names``: the node
+    each factory makes, for an error raised while it is made."""
     import rclpy
     from rclpy.exceptions import NameValidationException, ParameterException
     from rclpy.executors import ExternalShutdownException
@@ -86,15 +97,21 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
         return 2
     guard = ShutdownGuard(os.path.basename(argv[0]) if argv else "node")
     guard.watch(rclpy.get_default_context())
-    node = None
+    nodes: list[Node] = []
     spinning = False
     try:
-        node = factory()
-        guard.name = node.get_name()
-        apply_thread_priority(node)  # before the executor: its threads inherit it
-        apply_service_introspection(node)
+        for i, factory in enumerate(factories):
+            if i < len(names):
+                guard.name = names[i]
+            nodes.append(factory())
+            guard.name = nodes[-1].get_name()
+            apply_service_introspection(nodes[-1])
+        # before the executor: its threads inherit it
+        apply_thread_priority(max(nodes, key=_thread_priority))
+        guard.name = "+".join(node.get_name() for node in nodes)
         executor = make_executor(os.environ.get("CDPR_EXECUTOR", "events"))
-        executor.add_node(node)
+        for node in nodes:
+            executor.add_node(node)
         # spin_once in a loop rather than spin(): the EventsExecutor's spin() never returns to
         # Python, so Ctrl-C / SIGTERM would go unnoticed (measured here).
         spinning = True
@@ -118,12 +135,17 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
         return 1
     finally:
         guard.arm()
-        if node is not None:
+        for node in reversed(nodes):
             close = getattr(node, "close", None)
             guard.close(close if close is not None else lambda: None)
             node.destroy_node()
-        else:
+        if not nodes:
             guard.backstops()
         if rclpy.ok():
             rclpy.try_shutdown()
     return 0
+
+
+def _thread_priority(node: Node) -> int:
+    return int(node.get_parameter(THREAD_PRIORITY).value) if node.has_parameter(
+        THREAD_PRIORITY) else 0
