@@ -590,8 +590,8 @@ def test_recorder_snapshot_mode_writes_the_last_seconds_on_request(ros, tmp_path
 
 
 def test_recorder_counts_messages_the_middleware_lost(ros, tmp_path, ros_env):
-    """A best-effort flood while the recorder is stopped (SIGSTOP): its reader finds sequence
-    gaps, the rmw's message-lost events; their count reaches metadata.yaml, cdpr-bag info and
+    """A best-effort flood while the recorder is stopped (SIGSTOP): the publisher's sequence
+    numbers jump; the count of what never came reaches metadata.yaml, cdpr-bag info and
     /diagnostics."""
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -639,7 +639,7 @@ def test_recorder_counts_messages_the_middleware_lost(ros, tmp_path, ros_env):
     assert "messages lost on /bagtest7/flood" in log
     info = subprocess.run([str(BIN / "cdpr-bag"), "info", str(out)], capture_output=True,
                           text=True, timeout=60)
-    assert f"Lost while recording (the middleware's message-lost events): /bagtest7/flood " \
+    assert f"Lost while recording (gaps in the publishers' sequence numbers): /bagtest7/flood " \
            f"{lost['/bagtest7/flood']}" in info.stdout, info.stdout
 
 
@@ -1134,3 +1134,30 @@ def test_player_merges_two_fixture_bags_of_both_storages(ros, ros_env):
     assert len(expected) == 2 * 804
     assert sink.raw("/AAA") == [padded(raw) for _, _, raw in expected]
     assert sink.got["/BBB"] == []
+
+
+def test_recorder_stops_cleanly_in_the_middle_of_a_flood(tmp_path, ros_env):
+    """Two processes flood a reliable keep-last topic at 20 k msg/s each, far more than the
+    recorder takes, so samples are lost all along; SIGINT in the middle of it. The recorder
+    stops within the bound and leaves a finished bag. With the rmw's message-lost event
+    subscribed (before cdpr_ros.bags.lost) it deadlocked in that event's take (both locks of
+    ros2/rmw_implementation#278) and never stopped."""
+    out = tmp_path / "flooded"
+    proc = start("bag_recorder", ros_env, {"topics": ["/bench/flood"], "output": out})
+    floods = [subprocess.Popen([sys.executable, "-m", "bench.recorder", "publish", "--rate",
+                                "20000", "--duration", "8", "--name", f"p{i}"], cwd=REPO,
+                               env=ros_env, stdout=subprocess.PIPE, text=True)
+              for i in range(2)]
+    try:
+        # each flood publisher starts once the recorder has subscribed, and runs 8 s
+        time.sleep(6.0)
+        assert all(f.poll() is None for f in floods), "the floods ended before the stop"
+        log = stop(proc, signal.SIGINT, timeout=15)
+    finally:
+        for flood in floods:
+            flood.kill()
+            flood.communicate()
+    assert proc.returncode == 0, log[-3000:]
+    assert not (out / ".active").exists(), log[-3000:]
+    with BagReader(out) as bag:
+        assert sum(1 for _ in bag.messages()) > 1000

@@ -732,7 +732,7 @@ def test_info_reads_the_lost_counts_and_ignores_foreign_ones(tmp_path):
     writer.close()
     summary = summarize(tmp_path / "b")
     assert summary.lost == {"/s": 7}
-    assert "Lost while recording (the middleware's message-lost events): /s 7" in \
+    assert "Lost while recording (gaps in the publishers' sequence numbers): /s 7" in \
         format_summary(summary)
     meta_path = tmp_path / "b" / "metadata.yaml"
     meta = yaml.safe_load(meta_path.read_text())
@@ -767,3 +767,23 @@ def test_service_event_definitions_are_the_srv_text_with_their_messages():
     assert seek.endswith("=" * 80 + "\nMSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec\n")
     with pytest.raises(BagError, match="no installed .srv definition for nope_srvs/srv/X"):
         defs.get("nope_srvs/srv/X_Event")
+
+
+def test_sequence_gaps_count_lost_messages_per_publisher():
+    from cdpr_ros.bags.lost import SequenceGaps
+
+    gaps = SequenceGaps()
+    one = lambda: 1  # noqa: E731
+    assert [gaps.observe("/a", s, one) for s in (1, 2, 3, 7, 8, 10)] == [0, 0, 0, 3, 0, 1]
+    assert gaps.lost == {"/a": 4}
+    # a restarted publisher starts again at 1: nothing lost, counting goes on from there
+    assert [gaps.observe("/a", s, one) for s in (1, 2, 4)] == [0, 0, 1]
+    assert gaps.observe("/a", 4, one) == 0  # the same number again: nothing lost
+    # two publishers interleave their numbers: not counted while both are there
+    two = lambda: 2  # noqa: E731
+    assert [gaps.observe("/b", s, two) for s in (1, 40, 2, 41, 3)] == [0] * 5
+    assert "/b" not in gaps.lost and gaps.uncounted() == ["/b"]
+    gaps.publishers("/b", 1)  # one left: counted again from its next message
+    assert [gaps.observe("/b", s, one) for s in (50, 51, 53)] == [0, 0, 1]
+    assert gaps.uncounted() == [] and gaps.lost["/b"] == 1
+    assert gaps.observe("/c", 0, one) == 0 and "/c" not in gaps.lost  # not numbered

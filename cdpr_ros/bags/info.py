@@ -37,7 +37,7 @@ class BagSummary:
     topics: list[TopicSummary] = field(default_factory=list)
     incomplete: list[str] = field(default_factory=list)
     unlisted: list[str] = field(default_factory=list)
-    lost: dict[str, int] = field(default_factory=dict)  # the recorder's rmw message-lost counts
+    lost: dict[str, int] = field(default_factory=dict)  # the recorder's lost-message counts
 
     @property
     def duration_s(self) -> float:
@@ -86,7 +86,7 @@ def summarize(path: str | Path) -> BagSummary:
 
 
 def _lost(meta: dict) -> dict[str, int]:
-    """The recorder's message-lost counts from metadata.yaml's custom_data ({} if none or
+    """The recorder's lost-message counts from metadata.yaml's custom_data ({} if none or
     unreadable: another recorder's key of the same name says nothing about losses)."""
     text = (meta.get("custom_data") or {}).get(LOST_KEY)
     try:
@@ -126,8 +126,9 @@ def format_summary(summary: BagSummary) -> str:
         lines.append(f"  {t.name:<{width}}  {t.msgtype:<{twidth}}  {t.count:>8} msgs  "
                      f"definition: {t.definition}  qos: {qos}")
     if any(summary.lost.values()):
-        lines.append("Lost while recording (the middleware's message-lost events): " + ", ".join(
-            f"{topic} {count}" for topic, count in summary.lost.items() if count))
+        lines.append("Lost while recording (gaps in the publishers' sequence numbers): "
+                     + ", ".join(f"{topic} {count}" for topic, count in summary.lost.items()
+                                 if count))
     missing = [t.name for t in summary.topics if t.definition == "none"]
     if missing:
         lines.append(f"No message definition stored for: {', '.join(missing)}")

@@ -18,7 +18,7 @@ from cdpr_ros.bags.errors import BagError, oneline
 from cdpr_ros.bags.metadata import ACTIVE_DIR, time_span, write_metadata
 
 STORAGES = ("mcap", "sqlite3")
-LOST_KEY = "lost_messages"  # custom_data: JSON {topic: count} of the rmw's message-lost events
+LOST_KEY = "lost_messages"  # custom_data: JSON {topic: count} of messages lost (bags.lost)
 COMPRESSIONS = ("none", "zstd")
 
 

@@ -5,8 +5,9 @@ Messages are stored as received on the wire (raw subscriptions), stamped with th
 type's full definition and the publishers' QoS. Splits close every `max_bag_duration` s /
 `max_bag_size` bytes: each closed split is a complete file listed in <output>/metadata.yaml, so
 a kill -9 loses at most the open split. `snapshot_mode` keeps the last `max_cache_duration` in
-memory and writes it on `~/snapshot`. The middleware's message-lost events are counted per topic
-(metadata.yaml's custom_data, `cdpr-bag info`, /diagnostics `cdpr/bag_recorder`).
+memory and writes it on `~/snapshot`. Messages lost on the way (gaps in each publisher's sequence
+numbers, cdpr_ros.bags.lost) are counted per topic (metadata.yaml's custom_data, `cdpr-bag info`,
+/diagnostics `cdpr/bag_recorder`).
 """
 
 from __future__ import annotations
@@ -18,7 +19,6 @@ from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
-from rclpy.event_handler import SubscriptionEventCallbacks, UnsupportedEventTypeError
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy
@@ -37,7 +37,9 @@ from cdpr_ros.bags import (
     qos_from_profile,
     regex_error,
 )
+from cdpr_ros.bags.lost import SequenceGaps
 from cdpr_ros.ros.contract import adapted_qos
+from cdpr_ros.ros.message_info import with_message_info
 from cdpr_ros.ros.params import Param, ParameterTable, topic_names_error
 from cdpr_ros.ros.runner import run_node
 from cdpr_ros.ros.scheduling import SCHEDULING
@@ -129,6 +131,7 @@ class BagRecorder(Node):
         # it waits here and is stamped with the first clock time (not 0)
         self._before_clock: list[tuple[str, bytes]] = []
         self._subs: dict[str, Subscription] = {}
+        self._gaps = SequenceGaps()
         self._skipped: set[str] = set()
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(values["discovery_period"], self._discover, clock=steady)
@@ -183,15 +186,13 @@ class BagRecorder(Node):
         recording = adapted_qos(offered, SUBSCRIPTION_DEPTH)
         repeat = self._repeat and recording.durability == DurabilityPolicy.TRANSIENT_LOCAL
         self._writer.add_topic(TopicSpec(topic, msgtype, msgdef, rihs01, tuple(qos)), repeat)
-        try:
-            self._subs[topic] = self.create_subscription(
-                msg_class, topic, lambda data, t=topic: self._on_message(t, data), recording,
-                raw=True, event_callbacks=SubscriptionEventCallbacks(
-                    message_lost=lambda info, t=topic: self._on_lost(t, info)))
-        except UnsupportedEventTypeError:  # an rmw without message-lost events
-            self._subs[topic] = self.create_subscription(
-                msg_class, topic, lambda data, t=topic: self._on_message(t, data), recording,
-                raw=True)
+        # no message-lost event (cdpr_ros.bags.lost: it deadlocks the Jazzy rmw_fastrtps under
+        # a flood); the sequence numbers in the message info count the losses instead
+        self._subs[topic] = self.create_subscription(
+            msg_class, topic,
+            with_message_info(lambda data, info, t=topic: self._on_message(t, data, info)),
+            recording, raw=True)
+        self._gaps.publishers(topic, self._subs[topic].get_publisher_count())
         self.get_logger().info(f"subscribed to {topic} [{msgtype}]"
                                f"{' (repeated in every split)' if repeat else ''}")
 
@@ -199,8 +200,13 @@ class BagRecorder(Node):
         self._skipped.add(topic)
         self.get_logger().warning(f"not recording {topic}: {why}")
 
-    def _on_message(self, topic: str, data: bytes) -> None:
-        if self._paused or self._writer is None:
+    def _on_message(self, topic: str, data: bytes, info: Any) -> None:
+        if self._writer is None:
+            return
+        if self._gaps.observe(topic, int(info["publication_sequence_number"] or 0),
+                              self._subs[topic].get_publisher_count):
+            self._on_lost(topic)
+        if self._paused:
             return
         now = self.get_clock().now().nanoseconds
         if now == 0 and self.get_parameter("use_sim_time").value:
@@ -226,20 +232,22 @@ class BagRecorder(Node):
         for topic, data in waiting:
             self._store(topic, now, data)
 
-    def _on_lost(self, topic: str, info: Any) -> None:
-        """The middleware's message-lost event: its running total for this subscription."""
-        if self._writer is None:
-            return
+    def _on_lost(self, topic: str) -> None:
+        """A gap in the sequence numbers: the running total for the topic."""
+        assert self._writer is not None
         before = self._writer.lost.get(topic, 0)
-        self._writer.lost[topic] = int(info.total_count)
+        self._writer.lost[topic] = self._gaps.lost[topic]
         if before == 0:
-            self.get_logger().warning(f"messages lost on {topic} (rmw message-lost event, "
-                                      f"{info.total_count} so far); /diagnostics has the count")
+            self.get_logger().warning(
+                f"messages lost on {topic} (gaps in the publisher's sequence numbers, "
+                f"{self._gaps.lost[topic]} so far); /diagnostics has the count")
 
     def _check_split(self) -> None:
         writer = self._writer
         if writer is None:
             return
+        for topic, sub in self._subs.items():  # a topic is counted while it has one publisher
+            self._gaps.publishers(topic, sub.get_publisher_count())
         now = self.get_clock().now().nanoseconds
         if self._before_clock and now != 0:
             self._flush_before_clock(now)
@@ -259,6 +267,8 @@ class BagRecorder(Node):
                   "topics": str(len(self._subs)), "paused": str(self._paused).lower(),
                   "lost": str(lost), "waiting_for_clock": str(len(self._before_clock))}
         values.update({f"lost {topic}": str(n) for topic, n in sorted(writer.lost.items())})
+        if self._gaps.uncounted():
+            values["lost not counted (several publishers)"] = " ".join(self._gaps.uncounted())
         if self._snapshot is not None:
             values.update(snapshot_messages=str(len(self._snapshot)),
                           snapshot_bytes=str(self._snapshot.bytes))
