@@ -142,35 +142,59 @@ def _no_point_path(*_: object, **__: object) -> None:
     return None  # kinematics.distribute_point4 "not applicable": the numpy path runs
 
 
-def bench_env(repeat: int) -> dict[str, float]:
-    from cdpr_ros.rl.env import CDPREnv, CDPRVecEnv
+ENV_SIZES = (1, 64, 512, 4096)
 
-    env = CDPREnv()
-    env.reset(seed=0)
-    action = np.zeros(4, dtype=np.float32)
 
-    def single() -> None:
-        _, _, term, trunc, _ = env.step(action)
-        if term or trunc:
-            env.reset()
+def bench_env(seconds: float) -> list[dict[str, Any]]:
+    """Env-steps per second of the batched env (``CDPRVecEnv``, uniformly random actions,
+    auto-reset) at each size in both plants; the fine plant also with the numpy integrator the
+    compiled kernel replaced (``step_fine_numpy``), in the same run (#16: >= 500 k at 4096)."""
+    from cdpr_ros.model import dynamics
+    from cdpr_ros.rl.env import CDPRVecEnv
+    from cdpr_ros.rl.task import TaskConfig
 
-    out = {"single_steps_per_s": 1.0 / median_time(single, 500, repeat)}
-    for n in (16, 512):
-        vec = CDPRVecEnv(n, seed=0)
+    def rate(n: int, mode: str) -> float:
+        vec = CDPRVecEnv(n, config=TaskConfig().with_options(mode=mode), seed=0)
         vec.reset()
-        actions = np.zeros((n, 4), dtype=np.float32)
-        out[f"vec{n}_steps_per_s"] = n / median_time(partial(vec.step, actions), 20, repeat)
-    paper = CDPREnv(mode="paper")
-    paper.reset(seed=0)
+        rng = np.random.default_rng(0)
+        actions = [rng.uniform(-1.0, 1.0, (n, 4)).astype(np.float32) for _ in range(8)]
+        vec.step(actions[0])  # compiled on first use
+        steps, start = 0, time.perf_counter()
+        while (elapsed := time.perf_counter() - start) < seconds:
+            vec.step(actions[steps % 8])
+            steps += 1
+        return n * steps / elapsed
 
-    def paper_step() -> None:
-        _, _, term, trunc, _ = paper.step(action)
-        if term or trunc:
-            paper.reset()
+    rows = []
+    for mode in ("fine", "paper"):
+        for n in ENV_SIZES:
+            row: dict[str, Any] = {"plant": mode, "n": n, "steps_per_s": rate(n, mode)}
+            if mode == "fine":
+                saved, dynamics.step_fine = dynamics.step_fine, dynamics.step_fine_numpy
+                try:
+                    row["numpy_steps_per_s"] = rate(n, mode)
+                finally:
+                    dynamics.step_fine = saved
+                row["speedup"] = row["steps_per_s"] / row["numpy_steps_per_s"]
+            rows.append(row)
+    return rows
 
-    out["paper_mode_single_steps_per_s"] = 1.0 / median_time(paper_step, 2000, repeat)
-    out["vec512_over_single"] = out["vec512_steps_per_s"] / out["single_steps_per_s"]
-    return out
+
+def env_markdown(rows: list[dict[str, Any]]) -> str:
+    """results/bench.md's env table."""
+    lines = ["Env-steps per second of the batched env (`CDPRVecEnv`, dt = 0.1 s, uniformly "
+             "random actions, auto-reset): the fine plant (1 ms velocity-Verlet sub-steps, "
+             "compiled) against its numpy integrator in the same run, and the paper plant "
+             "(Euler at dt).", "",
+             "| plant | N | env-steps/s | numpy integrator | speed-up | target |",
+             "|---|---|---|---|---|---|"]
+    for r in rows:
+        numpy_rate = (f"{r['numpy_steps_per_s']:.0f} | x{r['speedup']:.1f}"
+                      if "numpy_steps_per_s" in r else "– | –")
+        target = ">= 500000" if (r["plant"], r["n"]) == ("fine", 4096) else "–"
+        lines.append(f"| {r['plant']} | {r['n']} | {r['steps_per_s']:.0f} | {numpy_rate} | "
+                     f"{target} |")
+    return "\n".join(lines) + "\n"
 
 
 def machine() -> dict[str, Any]:
@@ -212,6 +236,8 @@ def main() -> int:
     parser.add_argument("--repeat", type=int, default=7)
     parser.add_argument("--calls", type=int, default=20000,
                         help="calls timed one by one per controller (p50, p99)")
+    parser.add_argument("--env-seconds", type=float, default=3.0,
+                        help="s of stepping per env size and plant")
     parser.add_argument("--out", default="results/bench",
                         help="write <out>.json and <out>.md ('' for neither)")
     parser.add_argument("--no-round-trip", action="store_true",
@@ -228,26 +254,22 @@ def main() -> int:
         "machine": info,
         "controllers": bench_controllers(args.calls),
         "policies": [bench_policy(n, args.repeat) for n in sorted(read_manifest()["policies"])],
-        "env": bench_env(args.repeat)}
+        "env": bench_env(args.env_seconds)}
     print(controllers_markdown(results["controllers"], info))
     print(f"policy inference, one observation (median of {args.repeat}):")
     for r in results["policies"]:
         print(f"  {r['policy']:<15} SB3 predict {r['predict_us']:7.1f} us   "
               f"FastPolicy (numpy) {r['fast_us']:6.1f} us   x{r['speedup']:.1f}   "
               f"onnxruntime {r['onnxruntime_us']:6.1f} us")
-    env = results["env"]
-    print("environment steps per second (dt = 0.1 s, fine physics, 1 ms sub-steps):")
-    print(f"  single env {env['single_steps_per_s']:9.0f}   VecEnv(16) "
-          f"{env['vec16_steps_per_s']:9.0f}   VecEnv(512) {env['vec512_steps_per_s']:9.0f}"
-          f"   (x{env['vec512_over_single']:.0f} over single)")
-    print(f"  paper mode (Euler at dt), single env {env['paper_mode_single_steps_per_s']:9.0f}")
+    print(env_markdown(results["env"]))
     if args.out:
         with open(f"{args.out}.json", "w", encoding="utf-8") as fh:
             json.dump(results, fh, indent=2)
             fh.write("\n")
         with open(f"{args.out}.md", "w", encoding="utf-8") as fh:
             fh.write("# `make bench` (python -m bench)\n\n"
-                     + controllers_markdown(results["controllers"], info))
+                     + controllers_markdown(results["controllers"], info) + "\n"
+                     + env_markdown(results["env"]))
         print(f"wrote {args.out}.json and {args.out}.md")
     if args.no_round_trip:
         return 0

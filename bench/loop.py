@@ -22,12 +22,13 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from bench.graph_env import ROOT, isolated_env
+from bench.graph_env import ROOT, cpu_seconds, isolated_env
 
 RATES = (100.0, 500.0, 1000.0)
 START = [0.5, 0.0, 1.0]
@@ -64,26 +65,31 @@ def run_pingpong(rate: float, duration: float, env: dict[str, str]) -> dict[str,
             "achieved_rate_hz": (result["sent"] - result["unanswered"]) / duration}
 
 
-VARIANTS = ("pid/timer/events", "pid/state/events", "pid/timer/single", "trpo/timer/events")
-"""The default product runs: controller / trigger / executor (``CDPR_EXECUTOR`` of every node)."""
+VARIANTS = ("pid/timer/events", "pid/state/events", "pid/timer/single", "trpo/timer/events",
+            "pid/timer/events+composed", "pid/timer/events+arbiter",
+            "pid/timer/events+recorder", "pid/timer/events+composed+recorder")
+"""The default product runs: controller / trigger / executor (``CDPR_EXECUTOR`` of every node),
+then extras: ``+composed`` (the three nodes in one ``compose`` process), ``+arbiter`` (the
+controller's commands through ``command_arbiter``, one more hop), ``+recorder``
+(``bag_recorder`` writing state, commands and setpoints alongside)."""
+EXTRAS = ("composed", "arbiter", "recorder")
 CONTROLLERS = {"pid": ("pid_controller", {}),
                "trpo": ("policy_controller", {"policy": "trpo"})}
 
 
 def run_product(rate: float, duration: float, env: dict[str, str], variant: str,
-                workdir: Path) -> dict[str, Any]:
-    """One run of the product's loop: ``variant`` is controller/trigger/executor."""
-    controller, trigger, executor = variant.split("/")
-    if controller not in CONTROLLERS or trigger not in ("timer", "state") or \
-            executor not in ("events", "single"):
-        raise ValueError(f"variant {variant!r}: expected controller/trigger/executor with "
-                         f"controller in {sorted(CONTROLLERS)}, trigger timer|state, executor "
-                         "events|single")
+                workdir: Path, record_also: Sequence[str] = (),
+                during: Callable[[float], None] | None = None) -> dict[str, Any]:
+    """One run of the product's loop: ``variant`` is controller/trigger/executor[+extra...].
+    With ``+recorder`` the recorder also records ``record_also`` (its bag: ``bag`` in the
+    result, closed when this returns). ``during(duration)`` runs in the measured window instead
+    of a sleep (a load beside the loop: ``bench.recorder``)."""
+    controller, trigger, executor, extras = parse_variant(variant)
     env = {**env, "CDPR_EXECUTOR": executor}
     from cdpr_msgs.msg import CableForces, EndEffectorState  # type: ignore[import-untyped]
     from rclpy.serialization import deserialize_message
 
-    from cdpr_ros.orchestration.graph import Graph, GraphClient, NodeProcess, wait_until
+    from cdpr_ros.orchestration.graph import Graph, GraphClient, NodeProcess, composed, wait_until
     from cdpr_ros.ros.contract import COMMAND_QOS, COMMAND_TOPIC, STATE_QOS, STATE_TOPIC
     from cdpr_ros.ros.conversions import stamp_to_ns
 
@@ -108,23 +114,47 @@ def run_product(rate: float, duration: float, env: dict[str, str], variant: str,
                                             on_state,  # type: ignore[arg-type]
                                             STATE_QOS, raw=True)
 
-        def add(name: str, params: dict[str, Any]) -> None:
-            graph.add(NodeProcess(name, env=env, log_dir=workdir, params=params))
-
+        nodes: dict[str, dict[str, Any]] = {}
+        if "recorder" in extras:
+            bag = workdir / f"bag-{rate:g}-{time.monotonic_ns()}"
+            nodes["bag_recorder"] = {
+                "topics": ["/cdpr/state", "/cdpr/cable_forces", "/cdpr/setpoint",
+                           *record_also], "output": str(bag)}
         # trigger state pairs each state with the setpoint of its stamp: the trajectory
         # publisher then answers every state (sync_to_state), one more hop before the PID
-        add("trajectory_publisher", {"trajectory": "hold", "goal": START,
-                                     "sync_to_state": trigger == "state"})
+        nodes["trajectory_publisher"] = {"trajectory": "hold", "goal": START,
+                                         "sync_to_state": trigger == "state"}
         exe, extra = CONTROLLERS[controller]
-        add(exe, {"control_rate": rate, "trigger": trigger, **extra})
-        add("sim_node", {"state_rate": rate, "expected_command_period": 1.0 / rate,
-                         "initial_position": START, "marker_rate": 0.0})
+        nodes[exe] = {"control_rate": rate, "trigger": trigger, **extra}
+        if "arbiter" in extras:
+            nodes[exe]["output_topic"] = f"cdpr/{controller}/cable_forces"
+            nodes[exe]["controller_name"] = controller
+            nodes["command_arbiter"] = {"controllers": [controller],
+                                        "active_controller": controller}
+        nodes["sim_node"] = {"state_rate": rate, "expected_command_period": 1.0 / rate,
+                             "initial_position": START, "marker_rate": 0.0}
+        procs: dict[str, NodeProcess] = {}
+        if "composed" in extras:
+            loop_nodes = {k: v for k, v in nodes.items() if k != "bag_recorder"}
+            if "bag_recorder" in nodes:
+                procs["bag_recorder"] = graph.add(NodeProcess(
+                    "bag_recorder", env=env, log_dir=workdir, params=nodes["bag_recorder"]))
+            procs["compose"] = graph.add(composed(
+                loop_nodes, workdir / f"compose-{time.monotonic_ns()}.yaml", env=env,
+                log_dir=workdir))
+        else:
+            for name, params in nodes.items():
+                procs[name] = graph.add(NodeProcess(name, env=env, log_dir=workdir,
+                                                    params=params))
         wait_until(lambda: len(commands) > rate, 90, "the loop closed", graph, poll=0.1)
         time.sleep(1.0)  # settled
         with client.lock:
             first = len(states)
             t0 = time.time_ns()
-        time.sleep(duration)
+        cpu0 = {name: cpu_seconds(p.proc.pid) for name, p in procs.items() if p.proc}
+        (during or time.sleep)(duration)
+        cpu = {name: (cpu_seconds(p.proc.pid) - cpu0[name]) / duration
+               for name, p in procs.items() if p.proc}
         with client.lock:
             t1 = time.time_ns()
             window = [s for s in states[first:] if t0 <= s <= t1]
@@ -135,8 +165,21 @@ def run_product(rate: float, duration: float, env: dict[str, str], variant: str,
     without = sum(1 for s in window if s not in answered)
     hop = stats(to_state)
     return {**stats(latencies), "states": len(window), "states_without_command": without,
-            "achieved_rate_hz": (len(window) - without) / duration,
-            "state_arrival_p50_ms": hop["p50_ms"], "state_arrival_p99_ms": hop["p99_ms"]}
+            "achieved_rate_hz": (len(window) - without) / ((t1 - t0) / 1e9),
+            "state_arrival_p50_ms": hop["p50_ms"], "state_arrival_p99_ms": hop["p99_ms"],
+            "cpu_share": cpu, **({"bag": str(bag)} if "recorder" in extras else {})}
+
+
+def parse_variant(variant: str) -> tuple[str, str, str, tuple[str, ...]]:
+    """controller, trigger, executor and the extras of ``controller/trigger/executor[+x...]``."""
+    base, *extras = variant.split("+")
+    parts = base.split("/")
+    if len(parts) != 3 or parts[0] not in CONTROLLERS or parts[1] not in ("timer", "state") \
+            or parts[2] not in ("events", "single") or not set(extras) <= set(EXTRAS):
+        raise ValueError(f"variant {variant!r}: expected controller/trigger/executor[+extra] "
+                         f"with controller in {sorted(CONTROLLERS)}, trigger timer|state, "
+                         f"executor events|single, extras of {', '.join(EXTRAS)}")
+    return parts[0], parts[1], parts[2], tuple(extras)
 
 
 def markdown(result: dict[str, Any]) -> str:
@@ -145,25 +188,29 @@ def markdown(result: dict[str, Any]) -> str:
              f"{info['cpu']}, {info['cores']} cores (the normal scheduler for every process). "
              "Latency: a command's reception - the stamp of the state it answers.", "",
              "The state column: the state's reception here - its stamp (the sim's own delay "
-             "and one hop; the ping's, stamped as it is sent, is the hop alone).", "",
+             "and one hop; the ping's, stamped as it is sent, is the hop alone). CPU: the "
+             "product's processes together over the run, in % of one core (per process in "
+             "loop.json).", "",
              "| rate (Hz) | loop | p50 (ms) | p99 (ms) | state p50 / p99 (ms) | commands/s | "
-             "states without a command | p50 / p99 over bare |",
-             "|---|---|---|---|---|---|---|---|"]
+             "states without a command | p50 / p99 over bare | CPU |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for r in result["rates"]:
         bare = r["bare"]
         lines.append(f"| {r['rate_hz']:g} | bare rclpy ping-pong | {bare['p50_ms']:.2f} | "
                      f"{bare['p99_ms']:.2f} | – | {bare['achieved_rate_hz']:.0f} | "
-                     f"{bare['states_without_command']} of {bare['sent']} | – |")
+                     f"{bare['states_without_command']} of {bare['sent']} | – | – |")
         for name, prod in r["product"].items():
-            who, trigger, executor = name.split("/")
+            who, trigger, executor, extras = parse_variant(name)
+            how = ", ".join([f"{trigger} trigger", executor, *extras])
+            cpu = prod.get("cpu_share", {})
             lines.append(
-                f"| {r['rate_hz']:g} | sim_node + {who} ({trigger} trigger, {executor}) | "
+                f"| {r['rate_hz']:g} | sim_node + {who} ({how}) | "
                 f"{prod['p50_ms']:.2f} | {prod['p99_ms']:.2f} | "
                 f"{prod['state_arrival_p50_ms']:.2f} / {prod['state_arrival_p99_ms']:.2f} | "
                 f"{prod['achieved_rate_hz']:.0f} |"
                 f" {prod['states_without_command']} of {prod['states']} | "
                 f"x{prod['p50_ms'] / bare['p50_ms']:.2f} / x{prod['p99_ms'] / bare['p99_ms']:.2f}"
-                " |")
+                f" | {100 * sum(cpu.values()):.0f} % |")
     return "\n".join(lines) + "\n"
 
 

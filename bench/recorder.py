@@ -1,0 +1,184 @@
+"""``python -m bench.recorder``: the recorder's highest sustained rate with nothing lost, while
+a 1 kHz loop runs beside it (#16, item 3).
+
+For each total rate: the 1 kHz loop of ``bench.loop`` (``sim_node`` + ``pid_controller`` +
+``trajectory_publisher``, variant ``--variant``) with ``bag_recorder`` recording the loop's
+topics and ``/bench/flood``; in the measured window ``--publishers`` processes
+(``python -m bench.recorder publish``) each publish ``EndEffectorState`` on ``/bench/flood`` at
+their share of the rate (the state topic's QoS: reliable, depth 5), each message numbered
+(``frame_id`` = publisher, ``header.stamp`` = its sequence number). Once the graph stopped and
+the bag is closed, the bag is read back: lost = published - recorded, per publisher, by
+sequence number. Reported: the achieved publish rate, the messages lost, and the loop's figures
+in the same window (commands/s, states without a command) against the loop without the flood.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+from bench.graph_env import ROOT, isolated_env
+
+FLOOD_TOPIC = "/bench/flood"
+RATES = (5_000.0, 10_000.0, 20_000.0, 30_000.0, 50_000.0)
+
+
+def publish(rate: float, duration: float, name: str) -> int:
+    """One flood publisher: waits for a subscriber, publishes ``rate`` msg/s for ``duration``
+    s in 1 ms batches, then waits for the acknowledgements; prints one JSON line."""
+    import rclpy
+    from cdpr_msgs.msg import EndEffectorState  # type: ignore[import-untyped]
+
+    from cdpr_ros.ros.contract import STATE_QOS
+
+    rclpy.init()
+    node = rclpy.create_node(f"bench_flood_{name}")
+    pub = node.create_publisher(EndEffectorState, FLOOD_TOPIC, STATE_QOS)
+    deadline = time.monotonic() + 60
+    while pub.get_subscription_count() < 1 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    msg = EndEffectorState()
+    msg.header.frame_id = name
+    msg.cable_lengths = [1.0, 1.0, 1.0, 1.0]
+    msg.tensions = [5.0, 5.0, 5.0, 5.0]
+    sent = 0
+    start = time.perf_counter()
+    while (elapsed := time.perf_counter() - start) < duration:
+        due = int(elapsed * rate)
+        while sent < due:
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(sent, 1_000_000_000)
+            pub.publish(msg)
+            sent += 1
+        time.sleep(0.001)
+    achieved = sent / (time.perf_counter() - start)
+    pub.wait_for_all_acked()
+    print(json.dumps({"name": name, "sent": sent, "achieved_hz": achieved}), flush=True)
+    node.destroy_node()
+    rclpy.shutdown()
+    return 0
+
+
+def flood_counts(bag: Path) -> dict[str, set[int]]:
+    """Sequence numbers recorded on the flood topic, per publisher."""
+    from cdpr_msgs.msg import EndEffectorState
+    from rclpy.serialization import deserialize_message
+
+    from cdpr_ros.bags.reader import BagReader
+
+    seen: dict[str, set[int]] = {}
+    with BagReader(bag) as reader:
+        for conn, _, raw in reader.messages():
+            if conn.topic != FLOOD_TOPIC:
+                continue
+            msg = deserialize_message(raw, EndEffectorState)
+            seen.setdefault(msg.header.frame_id, set()).add(
+                msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
+    return seen
+
+
+def run_rate(total: float, publishers: int, duration: float, env: dict[str, str],
+             variant: str, workdir: Path) -> dict[str, Any]:
+    from bench.loop import run_product
+
+    reports: list[dict[str, Any]] = []
+
+    def flood(window: float) -> None:
+        procs = [subprocess.Popen(
+            [sys.executable, "-m", "bench.recorder", "publish", "--rate", str(total / publishers),
+             "--duration", str(window), "--name", f"p{i}"], env=env, cwd=ROOT,
+            stdout=subprocess.PIPE, text=True) for i in range(publishers)]
+        for proc in procs:
+            out, _ = proc.communicate(timeout=window + 120)
+            reports.append(json.loads(out.strip().splitlines()[-1]))
+
+    loop = run_product(1000.0, duration, env, variant, workdir, record_also=[FLOOD_TOPIC],
+                       during=flood)
+    seen = flood_counts(Path(loop.pop("bag")))
+    sent = sum(r["sent"] for r in reports)
+    recorded = sum(len(seen.get(r["name"], ())) for r in reports)
+    return {"rate_hz": total, "publishers": publishers, "sent": sent, "recorded": recorded,
+            "lost": sent - recorded, "achieved_publish_hz": sum(r["achieved_hz"] for r in reports),
+            "loop": loop}
+
+
+def markdown(result: dict[str, Any]) -> str:
+    info = result["machine"]
+    base = result["loop_alone"]
+    lines = [f"The recorder beside a 1 kHz loop (`{result['variant']}`), {info['cpu']}, "
+             f"{info['cores']} cores; `EndEffectorState` floods from {result['publishers']} "
+             f"publisher processes, {result['duration_s']:g} s per rate. Lost: published - "
+             "recorded (by sequence number, from the bag). The loop alone (recorder on, no "
+             f"flood): {base['achieved_rate_hz']:.0f} commands/s, "
+             f"{base['states_without_command']} of {base['states']} states without a "
+             "command.", "",
+             "| flood (msg/s) | achieved publish rate (msg/s) | published | lost | "
+             "loop commands/s | loop states without a command |",
+             "|---|---|---|---|---|---|"]
+    for r in result["rates"]:
+        loop = r["loop"]
+        lines.append(f"| {r['rate_hz']:.0f} | {r['achieved_publish_hz']:.0f} | {r['sent']} | "
+                     f"{r['lost']} | {loop['achieved_rate_hz']:.0f} | "
+                     f"{loop['states_without_command']} of {loop['states']} |")
+    clean = [r["achieved_publish_hz"] for r in result["rates"] if r["lost"] == 0]
+    lines += ["", f"Highest rate with 0 lost: {max(clean):.0f} msg/s" if clean else
+              "", "Every rate lost messages." if not clean else ""]
+    return "\n".join(line for line in lines if line is not None).rstrip() + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["publish"]:
+        p = argparse.ArgumentParser(prog="python -m bench.recorder publish")
+        p.add_argument("--rate", type=float, required=True)
+        p.add_argument("--duration", type=float, required=True)
+        p.add_argument("--name", required=True)
+        a = p.parse_args(argv[1:])
+        return publish(a.rate, a.duration, a.name)
+    parser = argparse.ArgumentParser(prog="python -m bench.recorder", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--rates", type=float, nargs="+", default=list(RATES))
+    parser.add_argument("--publishers", type=int, default=2)
+    parser.add_argument("--duration", type=float, default=10.0, help="s per rate")
+    parser.add_argument("--variant", default="pid/timer/events+composed+recorder")
+    parser.add_argument("--out", default=str(ROOT / "results" / "recorder"),
+                        help="write <out>.json and <out>.md ('' for neither)")
+    args = parser.parse_args(argv)
+    if "recorder" not in args.variant.split("+"):
+        parser.error("--variant must have +recorder")
+    import os
+
+    from bench.__main__ import machine
+    from bench.loop import run_product
+
+    env = isolated_env(log_prefix="cdpr-recorder-log-")
+    os.environ.update({k: env[k] for k in ("FASTRTPS_DEFAULT_PROFILES_FILE",
+                                           "FASTDDS_DEFAULT_PROFILES_FILE",
+                                           "ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID")})
+    workdir = Path(tempfile.mkdtemp(prefix="cdpr-recorder-"))
+    print("the loop alone ...", flush=True)
+    alone = run_product(1000.0, args.duration, env, args.variant, workdir)
+    alone.pop("bag")
+    result: dict[str, Any] = {"machine": machine(), "variant": args.variant,
+                              "publishers": args.publishers, "duration_s": args.duration,
+                              "loop_alone": alone, "rates": []}
+    for rate in args.rates:
+        print(f"flood {rate:.0f} msg/s ...", flush=True)
+        result["rates"].append(run_rate(rate, args.publishers, args.duration, env,
+                                        args.variant, workdir))
+    text = markdown(result)
+    print(text)
+    if args.out:
+        Path(f"{args.out}.json").write_text(json.dumps(result, indent=2) + "\n")
+        Path(f"{args.out}.md").write_text("# `python -m bench.recorder`\n\n" + text)
+        print(f"wrote {args.out}.json and {args.out}.md")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
