@@ -27,7 +27,9 @@ help:
 	@echo "make setup  - only create/update $(VENV) and build cdpr_msgs"
 	@echo "make lint   - ruff check, mypy on the core (pyproject.toml [tool.mypy])"
 	@echo "make bench  - speed benchmarks (controller compute, the closed loop against bare rclpy,"
-	@echo "              policy inference, env throughput, servo round trip) -> results/bench.*, loop.*"
+	@echo "              policy inference, env throughput, servo round trip, training throughput,"
+	@echo "              the recorder beside a 1 kHz loop) -> results/bench.*, loop.*,"
+	@echo "              training_speed.*, recorder.*"
 	@echo "make soak   - 10-minute 500 Hz soak of the graph with the recorder -> results/soak.json"
 	@echo "make clean  - remove build outputs (keeps $(VENV)); distclean also removes $(VENV)"
 
@@ -67,6 +69,8 @@ demo: setup
 bench: setup
 	$(VPY) -m bench
 	$(VPY) -m bench.loop
+	$(VPY) -m bench.training
+	$(VPY) -m bench.recorder
 
 # 10 minutes of the graph at 500 Hz with the recorder on: lost commands, rates, RSS growth
 # (results/soak.json, and the soak section of results/reliability.md). DDS kept on this host by

@@ -206,8 +206,15 @@ class PolicyController:
             values.append(config.dt if dt is None else dt)
         obs[:] = values  # float64 -> float32, as astype
         lo, hi = robot.tension_min, robot.tension_max
+        bounds = self.__dict__.get("_action_bounds")
+        if bounds is None:  # the network's clip to its action space, in plain floats
+            bounds = self.__dict__["_action_bounds"] = list(zip(
+                np.asarray(self.fast.low, dtype=np.float32).tolist(),
+                np.asarray(self.fast.high, dtype=np.float32).tolist(), strict=True))
         out = []
-        for a in self.fast.single(obs).tolist():
+        for a, (low, high) in zip(self.fast.single(obs, clip=False).tolist(), bounds,
+                                  strict=True):
+            a = low if a < low else high if a > high else a
             a = -1.0 if a < -1.0 else 1.0 if a > 1.0 else a
             t = lo + (hi - lo) * (a + 1.0) / 2.0
             out.append(lo if t < lo else hi if t > hi else t)

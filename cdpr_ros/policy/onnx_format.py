@@ -124,8 +124,8 @@ class OnnxNetwork(PolicyNetwork):
         if got.shape != want.shape or not np.allclose(got, want, rtol=0, atol=AGREEMENT):
             raise PolicyError(f"{what} does not compute the policy its weights file holds")
 
-    def single(self, obs: np.ndarray) -> np.ndarray:
-        return self(obs)  # onnxruntime's session: no buffers of ours to keep
+    def single(self, obs: np.ndarray, clip: bool = True) -> np.ndarray:
+        return self(obs)  # onnxruntime's session: no buffers of ours to keep (always clipped)
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         x = np.asarray(obs, dtype=np.float32)
