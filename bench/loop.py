@@ -67,11 +67,12 @@ def run_pingpong(rate: float, duration: float, env: dict[str, str]) -> dict[str,
 
 VARIANTS = ("pid/timer/events", "pid/state/events", "pid/timer/single", "trpo/timer/events",
             "pid/timer/events+composed", "pid/timer/events+arbiter",
-            "pid/timer/events+recorder", "pid/timer/events+composed+recorder")
+            "pid/timer/events+recorder")
 """The default product runs: controller / trigger / executor (``CDPR_EXECUTOR`` of every node),
 then extras: ``+composed`` (the three nodes in one ``compose`` process), ``+arbiter`` (the
 controller's commands through ``command_arbiter``, one more hop), ``+recorder``
-(``bag_recorder`` writing state, commands and setpoints alongside)."""
+(``bag_recorder`` writing state, commands and setpoints alongside; ``bench.recorder`` runs
+``+composed+recorder`` beside its floods)."""
 EXTRAS = ("composed", "arbiter", "recorder")
 CONTROLLERS = {"pid": ("pid_controller", {}),
                "trpo": ("policy_controller", {"policy": "trpo"})}
@@ -217,7 +218,7 @@ def markdown(result: dict[str, Any]) -> str:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m bench.loop", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--duration", type=float, default=10.0, help="s per run")
+    parser.add_argument("--duration", type=float, default=8.0, help="s per run")
     parser.add_argument("--rates", type=float, nargs="+", default=list(RATES))
     parser.add_argument("--variants", nargs="+", default=list(VARIANTS),
                         help="product runs, each controller/trigger/executor (controller: "

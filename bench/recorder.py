@@ -9,7 +9,8 @@ their share of the rate (the state topic's QoS: reliable, depth 5), each message
 (``frame_id`` = publisher, ``header.stamp`` = its sequence number). Once the graph stopped and
 the bag is closed, the bag is read back: lost = published - recorded, per publisher, by
 sequence number. Reported: the achieved publish rate, the messages lost, and the loop's figures
-in the same window (commands/s, states without a command) against the loop without the flood.
+in the same window (commands/s, states without a command) against the loop without the flood;
+then each rate again with the recorder alone (no loop, only the flood recorded).
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ from typing import Any
 from bench.graph_env import ROOT, isolated_env
 
 FLOOD_TOPIC = "/bench/flood"
-RATES = (5_000.0, 10_000.0, 20_000.0, 30_000.0, 50_000.0)
+RATES = (2_000.0, 5_000.0, 10_000.0, 20_000.0, 50_000.0)
 
 
 def publish(rate: float, duration: float, name: str) -> int:
@@ -83,7 +84,8 @@ def flood_counts(bag: Path) -> dict[str, set[int]]:
 
 
 def run_rate(total: float, publishers: int, duration: float, env: dict[str, str],
-             variant: str, workdir: Path) -> dict[str, Any]:
+             variant: str | None, workdir: Path) -> dict[str, Any]:
+    """One flood at ``total`` msg/s beside the loop of ``variant`` (None: the recorder alone)."""
     from bench.loop import run_product
 
     reports: list[dict[str, Any]] = []
@@ -97,9 +99,21 @@ def run_rate(total: float, publishers: int, duration: float, env: dict[str, str]
             out, _ = proc.communicate(timeout=window + 120)
             reports.append(json.loads(out.strip().splitlines()[-1]))
 
-    loop = run_product(1000.0, duration, env, variant, workdir, record_also=[FLOOD_TOPIC],
-                       during=flood)
-    seen = flood_counts(Path(loop.pop("bag")))
+    if variant is None:
+        loop: dict[str, Any] = {}
+        bag = workdir / f"alone-{total:.0f}-{time.monotonic_ns()}"
+        from cdpr_ros.orchestration.graph import Graph, NodeProcess
+
+        with Graph() as graph:
+            graph.add(NodeProcess("bag_recorder", env=env, log_dir=workdir, params={
+                "topics": [FLOOD_TOPIC], "output": str(bag)}))
+            flood(duration)  # each publisher waits for the recorder's subscription first
+            graph.check_running()
+    else:
+        loop = run_product(1000.0, duration, env, variant, workdir, record_also=[FLOOD_TOPIC],
+                           during=flood)
+        bag = Path(loop.pop("bag"))
+    seen = flood_counts(bag)
     sent = sum(r["sent"] for r in reports)
     recorded = sum(len(seen.get(r["name"], ())) for r in reports)
     return {"rate_hz": total, "publishers": publishers, "sent": sent, "recorded": recorded,
@@ -125,10 +139,17 @@ def markdown(result: dict[str, Any]) -> str:
         lines.append(f"| {r['rate_hz']:.0f} | {r['achieved_publish_hz']:.0f} | {r['sent']} | "
                      f"{r['lost']} | {loop['achieved_rate_hz']:.0f} | "
                      f"{loop['states_without_command']} of {loop['states']} |")
-    clean = [r["achieved_publish_hz"] for r in result["rates"] if r["lost"] == 0]
-    lines += ["", f"Highest rate with 0 lost: {max(clean):.0f} msg/s" if clean else
-              "", "Every rate lost messages." if not clean else ""]
-    return "\n".join(line for line in lines if line is not None).rstrip() + "\n"
+    lines += ["", "The recorder alone (no loop), recording only the flood:", "",
+              "| flood (msg/s) | achieved publish rate (msg/s) | published | lost |",
+              "|---|---|---|---|"]
+    lines += [f"| {r['rate_hz']:.0f} | {r['achieved_publish_hz']:.0f} | {r['sent']} | "
+              f"{r['lost']} |" for r in result["alone"]]
+    lines.append("")
+    for label, rows in (("beside the loop", result["rates"]), ("alone", result["alone"])):
+        clean = [r["achieved_publish_hz"] for r in rows if r["lost"] == 0]
+        lines.append(f"Highest rate with 0 lost, {label}: {max(clean):.0f} msg/s." if clean
+                     else f"Every rate lost messages {label}.")
+    return "\n".join(lines).rstrip() + "\n"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -144,7 +165,7 @@ def main(argv: list[str] | None = None) -> int:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--rates", type=float, nargs="+", default=list(RATES))
     parser.add_argument("--publishers", type=int, default=2)
-    parser.add_argument("--duration", type=float, default=10.0, help="s per rate")
+    parser.add_argument("--duration", type=float, default=5.0, help="s per rate")
     parser.add_argument("--variant", default="pid/timer/events+composed+recorder")
     parser.add_argument("--out", default=str(ROOT / "results" / "recorder"),
                         help="write <out>.json and <out>.md ('' for neither)")
@@ -166,11 +187,14 @@ def main(argv: list[str] | None = None) -> int:
     alone.pop("bag")
     result: dict[str, Any] = {"machine": machine(), "variant": args.variant,
                               "publishers": args.publishers, "duration_s": args.duration,
-                              "loop_alone": alone, "rates": []}
+                              "loop_alone": alone, "rates": [], "alone": []}
     for rate in args.rates:
         print(f"flood {rate:.0f} msg/s ...", flush=True)
         result["rates"].append(run_rate(rate, args.publishers, args.duration, env,
                                         args.variant, workdir))
+        print(f"flood {rate:.0f} msg/s, the recorder alone ...", flush=True)
+        result["alone"].append(run_rate(rate, args.publishers, args.duration, env, None,
+                                        workdir))
     text = markdown(result)
     print(text)
     if args.out:
