@@ -171,6 +171,20 @@ def run_product(rate: float, duration: float, env: dict[str, str], variant: str,
             "cpu_share": cpu, **({"bag": str(bag)} if "recorder" in extras else {})}
 
 
+def median_run(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """The runs' medians, figure by figure (counts and CPU shares too), and the runs."""
+    out: dict[str, Any] = {}
+    for key, value in runs[0].items():
+        if isinstance(value, int | float) and not isinstance(value, bool):
+            median = float(np.median([r[key] for r in runs]))
+            out[key] = int(round(median)) if isinstance(value, int) else median
+        elif isinstance(value, dict):
+            out[key] = {k: float(np.median([r[key][k] for r in runs])) for k in value}
+    if len(runs) > 1:
+        out["runs"] = runs
+    return out
+
+
 def parse_variant(variant: str) -> tuple[str, str, str, tuple[str, ...]]:
     """controller, trigger, executor and the extras of ``controller/trigger/executor[+x...]``."""
     base, *extras = variant.split("+")
@@ -185,7 +199,11 @@ def parse_variant(variant: str) -> tuple[str, str, str, tuple[str, ...]]:
 
 def markdown(result: dict[str, Any]) -> str:
     info = result["machine"]
-    lines = [f"Closed loop at each rate, {result['duration_s']:g} s each, "
+    runs = result.get("repeat", 1)
+    lines = [f"Closed loop at each rate, {result['duration_s']:g} s each"
+             + (f", median of {runs} runs (each repeat: the bare baseline, then every variant; "
+                "the ratios are each run's against its repeat's baseline)" if runs > 1 else "")
+             + f", {info['cpu']}, "
              f"{info['cpu']}, {info['cores']} cores (the normal scheduler for every process). "
              "Latency: a command's reception - the stamp of the state it answers.", "",
              "The state column: the state's reception here - its stamp (the sim's own delay "
@@ -210,7 +228,7 @@ def markdown(result: dict[str, Any]) -> str:
                 f"{prod['state_arrival_p50_ms']:.2f} / {prod['state_arrival_p99_ms']:.2f} | "
                 f"{prod['achieved_rate_hz']:.0f} |"
                 f" {prod['states_without_command']} of {prod['states']} | "
-                f"x{prod['p50_ms'] / bare['p50_ms']:.2f} / x{prod['p99_ms'] / bare['p99_ms']:.2f}"
+                f"x{prod['over_bare_p50']:.2f} / x{prod['over_bare_p99']:.2f}"
                 f" | {100 * sum(cpu.values()):.0f} % |")
     return "\n".join(lines) + "\n"
 
@@ -220,6 +238,8 @@ def main(argv: list[str] | None = None) -> int:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--duration", type=float, default=8.0, help="s per run")
     parser.add_argument("--rates", type=float, nargs="+", default=list(RATES))
+    parser.add_argument("--repeat", type=int, default=1,
+                        help="runs of the baseline and every variant per rate (medians)")
     parser.add_argument("--variants", nargs="+", default=list(VARIANTS),
                         help="product runs, each controller/trigger/executor (controller: "
                         f"{', '.join(CONTROLLERS)}; trigger: timer, state; executor: events, "
@@ -236,20 +256,28 @@ def main(argv: list[str] | None = None) -> int:
                                            "FASTDDS_DEFAULT_PROFILES_FILE",
                                            "ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID")})
     workdir = Path(tempfile.mkdtemp(prefix="cdpr-loop-"))
-    result: dict[str, Any] = {"machine": machine(), "duration_s": args.duration, "rates": []}
+    result: dict[str, Any] = {"machine": machine(), "duration_s": args.duration,
+                              "repeat": args.repeat, "rates": []}
     for rate in args.rates:
-        print(f"{rate:g} Hz: bare ping-pong ...", flush=True)
-        bare = run_pingpong(rate, args.duration, env)
-        product = {}
-        for variant in args.variants:
-            print(f"{rate:g} Hz: {variant} ...", flush=True)
-            product[variant] = run_product(rate, args.duration, env, variant, workdir)
-        result["rates"].append({"rate_hz": rate, "bare": bare, "product": product})
+        bares: list[dict[str, Any]] = []
+        runs: dict[str, list[dict[str, Any]]] = {v: [] for v in args.variants}
+        for rep in range(args.repeat):  # each repeat: the baseline, then every variant
+            print(f"{rate:g} Hz, run {rep + 1} of {args.repeat}: bare ping-pong ...", flush=True)
+            bares.append(run_pingpong(rate, args.duration, env))
+            for variant in args.variants:
+                print(f"{rate:g} Hz, run {rep + 1} of {args.repeat}: {variant} ...", flush=True)
+                run = run_product(rate, args.duration, env, variant, workdir)
+                run["over_bare_p50"] = run["p50_ms"] / bares[-1]["p50_ms"]
+                run["over_bare_p99"] = run["p99_ms"] / bares[-1]["p99_ms"]
+                runs[variant].append(run)
+        result["rates"].append({"rate_hz": rate, "bare": median_run(bares),
+                                "product": {v: median_run(r) for v, r in runs.items()}})
     text = markdown(result)
     print(text)
     if args.out:
         Path(f"{args.out}.json").write_text(json.dumps(result, indent=2) + "\n")
-        Path(f"{args.out}.md").write_text("# `python -m bench.loop`\n\n" + text)
+        command = " ".join(["python -m bench.loop", *(sys.argv[1:] if argv is None else argv)])
+        Path(f"{args.out}.md").write_text(f"# `{command}`\n\n" + text)
         print(f"wrote {args.out}.json and {args.out}.md")
     return 0
 

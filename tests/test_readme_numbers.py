@@ -233,14 +233,22 @@ def test_every_number_in_the_results_prose_is_in_the_files_it_cites():
     assert checked >= 100
 
 
-@pytest.mark.parametrize("name", ["bench.md", "loop.md"])
+@pytest.mark.parametrize("name", ["bench.md", "loop.md", "loop_100hz.md", "training_speed.md",
+                                  "recorder.md"])
 def test_speed_tables_are_the_bench_files(name):
-    """The README's speed tables are results/bench.md's and results/loop.md's, row for row
-    (`make bench` rewrites both files; their numbers change with the machine and the run)."""
+    """The README's speed tables are the `make bench` files' (results/bench.md, loop.md,
+    training_speed.md, recorder.md), table by table and row for row (`make bench` rewrites them;
+    their numbers change with the machine and the run; tools/speed_readme.py copies them)."""
     text = (REPO / "results" / name).read_text()
-    rows = [line for line in text.splitlines() if line.startswith("|")]
-    assert len(rows) > 4, name
-    start = README.index(rows[0])
-    shown = README[start:].splitlines()[:len(rows)]
-    assert shown == rows, f"README's table differs from results/{name}: rerun `make bench` " \
-                          "and copy the table"
+    tables: list[list[str]] = [[]]
+    for line in text.splitlines():
+        if line.startswith("|"):
+            tables[-1].append(line)
+        elif tables[-1]:
+            tables.append([])
+    tables = [t for t in tables if t]
+    assert tables and all(len(t) > 2 for t in tables), name
+    for rows in tables:
+        assert "\n" + "\n".join(rows) + "\n" in README, (
+            f"README's table differs from results/{name}'s (first row {rows[2]!r}): rerun "
+            "`make bench` and tools/speed_readme.py")
