@@ -107,3 +107,29 @@ def test_closed_form_tension_line_matches_svd_and_flags_coplanar() -> None:
     np.testing.assert_allclose(t_p[10:], want_tp, atol=1e-9)
     signs = np.sign(np.einsum("ij,ij->i", k[10:], want_k))[:, None]
     np.testing.assert_allclose(k[10:] * signs, want_k, atol=1e-9)
+
+
+def test_the_first_step_does_not_wait_for_the_compiler(tmp_path):
+    """A Plant compiles (or loads) its kernel when it is made, so a simulator's first step is
+    not a second's stall: in a fresh process no new signature is compiled by that step."""
+    import os
+    import subprocess
+    import sys
+
+    code = """
+import numpy as np
+from cdpr_ros.model import fine_kernel
+from cdpr_ros.model.dynamics import Plant
+from cdpr_ros.model.robot import load_robot
+
+plant = Plant(load_robot(), 1)
+before = list(fine_kernel._serial.signatures)
+plant.reset(np.array([[0.5, 0.0, 1.0]]))
+plant.step(np.full((1, 4), 4.0), 0.01)
+print(len(before), len(fine_kernel._serial.signatures))
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=300, env={**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)})
+    assert out.returncode == 0, out.stderr[-3000:]
+    before, after = map(int, out.stdout.split())
+    assert before == after == 1, out.stdout

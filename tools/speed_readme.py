@@ -166,6 +166,11 @@ def section() -> str:
         "that inside rclpy's EventsExecutor (taking each message into a Python object, timers, "
         "dispatch), the rest in our callbacks. The cause is Python and rclpy per message on two "
         "shared cores, not the product's logic.",
+        f"- The sim's share of one core at 1 kHz physics and 1 kHz states (three processes): "
+        f"{pct(events['cpu_share']['sim_node'])}, the PID controller "
+        f"{pct(events['cpu_share']['pid_controller'])}, the trajectory publisher "
+        f"{pct(events['cpu_share']['trajectory_publisher'])} (`results/loop.json`, "
+        "`cpu_share`).",
         "- The executor: the SingleThreadedExecutor (`CDPR_EXECUTOR=single`, the fallback) holds "
         f"{100 * single['achieved_rate_hz'] / 1000:.0f} % of 1 kHz against "
         f"{100 * events['achieved_rate_hz'] / 1000:.0f} % on the EventsExecutor, which stays "

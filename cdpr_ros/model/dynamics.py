@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cdpr_ros.model.fine_kernel import verlet_sub_steps
+from cdpr_ros.model.fine_kernel import compile_for, verlet_sub_steps
 from cdpr_ros.model.kinematics import cable_force, jacobian
 from cdpr_ros.model.robot import RobotDescription
 
@@ -63,6 +63,11 @@ def step_paper(
     return new_position, new_velocity
 
 
+def sub_steps(dt: float, physics_dt: float) -> int:
+    """How many equal sub-steps no longer than ``physics_dt`` make ``dt``."""
+    return max(1, int(np.ceil(dt / physics_dt - 1e-9)))
+
+
 def step_fine(
     robot: RobotDescription,
     position: np.ndarray,
@@ -74,7 +79,7 @@ def step_fine(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Integrate ``dt`` seconds with velocity-Verlet sub-steps no longer than ``physics_dt``
     (the compiled kernel of :mod:`cdpr_ros.model.fine_kernel`)."""
-    n_sub = max(1, int(np.ceil(dt / physics_dt - 1e-9)))
+    n_sub = sub_steps(dt, physics_dt)
     p = np.asarray(position, dtype=np.float64)
     m = robot.mass if mass is None else mass
     inv_m = np.broadcast_to(1.0 / np.asarray(m, dtype=np.float64).reshape(-1), p.shape[:1])
@@ -93,7 +98,7 @@ def step_fine_numpy(
 ) -> tuple[np.ndarray, np.ndarray]:
     """:func:`step_fine` as numpy array code: the reference the compiled kernel is tested
     equal to (bit for bit), and what it replaced."""
-    n_sub = max(1, int(np.ceil(dt / physics_dt - 1e-9)))
+    n_sub = sub_steps(dt, physics_dt)
     h = dt / n_sub
     m = robot.mass if mass is None else mass
     anchors = robot.anchors
@@ -172,6 +177,8 @@ class Plant:
         self.robot = robot
         self.n = n
         self.mode = mode
+        if mode == "fine":  # the first step must not be the one that waits for the compiler
+            compile_for(n, robot.n_cables)
         self.physics_dt = physics_dt
         self.realism = realism or Realism()
         self.rng = np.random.default_rng(seed)

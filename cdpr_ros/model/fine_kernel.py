@@ -10,7 +10,8 @@ robot is independent, so the split changes nothing), and with four cables the st
 columns so that each stage of a sub-step is one loop over robots that the compiler vectorises
 (AVX: four robots at a time).
 
-Compiled on first use and cached next to this file (or in ``NUMBA_CACHE_DIR``).
+Compiled on first use (:func:`compile_for` does it ahead) and cached next to this file (or in
+``NUMBA_CACHE_DIR``).
 """
 
 from __future__ import annotations
@@ -144,9 +145,11 @@ def verlet_sub_steps(position: np.ndarray, velocity: np.ndarray, tensions: np.nd
                      n_sub: int, h: float) -> tuple[np.ndarray, np.ndarray]:
     """New (position, velocity), each (N, 3) float64, after ``n_sub`` sub-steps of ``h`` s
     under ``tensions`` (N, n) held; ``inv_mass`` (N,) is each robot's 1 / m."""
-    anchors = np.ascontiguousarray(anchors, dtype=np.float64)
-    gravity = np.ascontiguousarray(gravity, dtype=np.float64)
-    inv_mass = np.ascontiguousarray(inv_mass, dtype=np.float64)
+    # writable copies: a read-only array (the robot description's) is another type to numba,
+    # which would compile the kernel once more on the first real step
+    anchors = np.array(anchors, dtype=np.float64, order="C")
+    gravity = np.array(gravity, dtype=np.float64, order="C")
+    inv_mass = np.array(inv_mass, dtype=np.float64, order="C")
     n_robots = len(position)
     if n_robots < PARALLEL_FROM or anchors.shape[0] != 4:
         p = np.array(position, dtype=np.float64, order="C")
@@ -161,3 +164,13 @@ def verlet_sub_steps(position: np.ndarray, velocity: np.ndarray, tensions: np.nd
                np.ascontiguousarray(np.asarray(tensions, dtype=np.float64).T), anchors,
                gravity, inv_mass, int(n_sub), float(h), 8 * numba.get_num_threads())
     return np.stack([px, py, pz], axis=1), np.stack([vx, vy, vz], axis=1)
+
+
+def compile_for(n_robots: int, n_cables: int = 4) -> None:
+    """Compile (or load from the cache) the kernel ``n_robots`` robots will use, now: a
+    simulator calls it before its first state, so that the first step is not the one that
+    waits for the compiler (about a second without a cache)."""
+    n = min(n_robots, PARALLEL_FROM) if n_robots >= PARALLEL_FROM else 1
+    anchors = np.eye(3)[np.arange(n_cables) % 3] * 3.0 + np.arange(n_cables)[:, None]
+    verlet_sub_steps(np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, n_cables)), anchors,
+                     np.array([0.0, 0.0, -9.81]), np.ones(n), 1, 1e-3)
