@@ -51,7 +51,9 @@ def test_pid_reports_its_loop_and_goes_stale_when_the_sim_is_killed(graph, clien
     diags = client.collect(DiagnosticArray, "/diagnostics", DEEP)
     sim = node(graph, "sim_node", marker_rate=0.0)
     pid = node(graph, "pid_controller", control_rate=RATE)
-    ok = first_status(diags, "cdpr/pid_controller", lambda s: s.level[0] == OK, 30,
+    # OK once it has run a few cycles (a report right after the first cycle has no rate yet)
+    ok = first_status(diags, "cdpr/pid_controller",
+                      lambda s: s.level[0] == OK and int(values(s)["recent_cycles"]) >= 3, 30,
                       "pid_controller diagnostics OK", graph)
     v = values(ok)
     print(f"OK: {ok.message}; {v}")
@@ -81,7 +83,8 @@ def test_pid_reports_its_loop_and_goes_stale_when_the_sim_is_killed(graph, clien
     print(f"STALE {time.monotonic() - killed:.1f} s after the kill: {stale.message}")
     assert "nothing computed within 2 s (no state for" in stale.message
     assert values(stale)["recent_cycles"] == "0"
-    assert float(values(stale)["last_state_age_s"]) > 2.0
+    # nothing computed for 2 s; the last state can be a period younger than the last cycle
+    assert float(values(stale)["last_state_age_s"]) > 2.0 - 2.0 / RATE
     again = time.monotonic()
     first_status(diags, "cdpr/pid_controller", lambda s: s.level[0] == STALE, 3.0,
                  "diagnostics still coming", graph, after=again)

@@ -238,7 +238,8 @@ class ControllerNode(Node):
         age = None if self._state_at is None else now - self._state_at
         if age is None:
             idle = "no state yet"
-        elif age > report.window:
+        elif age > 2.0 * self.dt:  # nothing computed and no state lately: say so (with the
+            # timer trigger the last state can be one that came too early for its tick)
             idle = f"no state for {age:.1f} s"
         else:
             idle = "no setpoint for the state's stamp" if self.lockstep else ""
