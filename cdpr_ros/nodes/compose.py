@@ -1,10 +1,9 @@
 """``ros2 run cdpr_ros compose <node> [<node> ...] --ros-args ...``: several of the package's
 nodes in one process on one executor, as ROS 2 components run in a container.
 
-On two cores the graph's three processes take turns on the CPUs and every message is a
-loopback round trip; composed, the messages between the nodes stay inside the process (Fast
-DDS's intra-process delivery, no socket) and one executor wakes for all of them
-(``python -m bench.loop``, variant ``compose``).
+On two cores the graph's three processes take turns on the CPUs; composed, one executor in one
+process wakes for all of them, with no switch between processes on the way round the loop
+(``python -m bench.loop``, variant ``+composed``).
 
 Each node takes the command line's ``--ros-args``: a params file's section by node name
 (``sim_node:``, ``pid_controller:``, ``/**:`` for all), while ``-p name:=value`` reaches every
