@@ -11,7 +11,8 @@ Safety (:mod:`cdpr_ros.safety` through :class:`~cdpr_ros.ros.robot_boundary.Robo
 the same boundary ``servo_driver`` has): every command passes
 the acceptance checks (length, stamp age / future / order, or the lockstep step's stamp, finite,
 range with a clip tolerance, optional rate limit); the watchdog holds (brakes) after
-``command_timeout`` without a valid command and resumes after ``resume_commands`` consecutive
+``command_timeout`` without a valid command (by default 2.5 periods learned from the commands:
+:mod:`cdpr_ros.safety.command_period`) and resumes after ``resume_commands`` consecutive
 fresh ones (real time only: in lockstep the sim waits for commands by design); the e-stop
 (``cdpr/estop`` true, or ``~/estop``) latches a hold until ``~/reset_estop``; the end effector
 stops and holds at the workspace box + ``workspace_margin`` (frame and floor). Every hold is
@@ -137,7 +138,7 @@ class SimNode(Node):
             self._state_period = period_of(values["state_rate"])
             self._last_tick = -1e9
             self._state_timer = self.create_timer(self._state_period, self._on_state_timer)
-            how = f"real time, watchdog {self.safety.watchdog.timeout} s"
+            how = f"real time, watchdog {self.boundary.describe_timeout()}"
         self.get_logger().info(f"{self.robot.name}: {self.robot.n_cables} cables, "
                                f"{values['integration_mode']} physics, {how}")
 

@@ -8,6 +8,13 @@ parameters (:data:`PARAMETERS`), the command reader, the e-stop topic and servic
 (the robot's own brake), one log line per safety event and ``/diagnostics``. The robot node
 supplies what only it knows: how to brake, what to do with an accepted command, where the end
 effector is, and its own counts for diagnostics.
+
+With ``command_timeout`` and ``expected_command_period`` both 0 (the defaults) the watchdog's
+timeout is learned from the stamps of the valid commands (:mod:`cdpr_ros.safety.command_period`
+says what does and does not trip it): 2.5 learned periods, 0.5 s until learned; a change of a
+controller's ``control_rate`` or the arbiter's ``active_controller`` on ``/parameter_events``
+makes it relearn. ``/diagnostics`` carries the learned ``command_period``, the
+``command_timeout`` in effect and where it comes from (``command_timeout_source``).
 """
 
 from __future__ import annotations
@@ -19,8 +26,9 @@ from typing import Any, Protocol
 import numpy as np
 from cdpr_msgs.msg import CableForces
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import ParameterEvent
 from rclpy.node import Node
-from rclpy.qos import QoSProfile
+from rclpy.qos import QoSProfile, qos_profile_parameter_events
 from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
@@ -29,15 +37,19 @@ from cdpr_ros.ros.contract import COMMAND_QOS, COMMAND_TOPIC, ESTOP_QOS, ESTOP_T
 from cdpr_ros.ros.conversions import stamp_to_ns
 from cdpr_ros.ros.params import Param, ParameterTable
 from cdpr_ros.safety.acceptance import AcceptanceConfig, CommandAcceptance
+from cdpr_ros.safety.command_period import (
+    AUTO_TIMEOUT_PERIODS,
+    AUTO_TIMEOUT_S,
+    MIN_GAPS,
+    MIN_TIMEOUT_S,
+    RATE_PARAMETERS,
+    WINDOW,
+    CommandPeriod,
+)
 from cdpr_ros.safety.status import RecentWindow, level_of
 from cdpr_ros.safety.supervisor import SafetySupervisor
 from cdpr_ros.safety.watchdog import Watchdog
 from cdpr_ros.safety.workspace import WorkspaceGuard
-
-AUTO_TIMEOUT_PERIODS = 2.5
-"""command_timeout 0 (auto): this many expected command periods (hold within 3 periods)."""
-AUTO_TIMEOUT_S = 0.5
-"""command_timeout 0 (auto) with no expected_command_period."""
 
 # The robot's command reader keeps more than the topic's keep-last 10: a flood from another
 # publisher (thousands a second, rejected at ~10 us each) must not push the real controller's
@@ -48,13 +60,18 @@ COMMAND_READER_QOS = QoSProfile(depth=500, history=COMMAND_QOS.history,
 
 PARAMETERS = ParameterTable(
     Param("expected_command_period", 0.0,
-          "real time: count a gap when commands are further apart than 1.5 x this (0 = off)",
+          "real time: count a gap when commands are further apart than 1.5 x this, and the "
+          "watchdog's period (0 = off: no gaps counted, the period learned)",
           unit="s", low=0.0, high=10.0),
     Param("watchdog", True, "real time: hold (brakes) when no valid command came for "
           "command_timeout (lockstep waits by design: no watchdog)"),
     Param("command_timeout", 0.0,
           f"watchdog timeout; 0 = auto: {AUTO_TIMEOUT_PERIODS} x expected_command_period, or "
-          f"{AUTO_TIMEOUT_S} s if that is 0", unit="s", low=0.0, high=60.0),
+          f"if that is 0 {AUTO_TIMEOUT_PERIODS} x the period learned from the valid commands' "
+          f"stamps (median of the last {WINDOW} gaps, clamped to {MIN_TIMEOUT_S}.."
+          f"{AUTO_TIMEOUT_S} s; {AUTO_TIMEOUT_S} s before {MIN_GAPS} gaps and after a "
+          "control_rate or active_controller change on any node)", unit="s", low=0.0,
+          high=60.0),
     Param("resume_commands", 3, "leave a watchdog hold after this many consecutive valid "
           "commands, each within command_timeout of the previous", low=1, high=1000),
     Param("max_command_age", 0.5, "real time: reject a command stamped longer ago than this "
@@ -73,14 +90,21 @@ PARAMETERS = ParameterTable(
 """The safety parameters every robot node has (the robot node adds its own)."""
 
 
-def command_timeout(values: dict[str, Any], lockstep: bool = False) -> float:
-    """The watchdog timeout in effect (0 = off): lockstep or ``watchdog`` false: off."""
+def command_timeout(values: dict[str, Any], lockstep: bool = False,
+                    learned: CommandPeriod | None = None) -> tuple[float, str]:
+    """The watchdog timeout in effect (0 = off) and where it comes from: lockstep or
+    ``watchdog`` false: off; else ``command_timeout``, ``expected_command_period``, the
+    ``learned`` period, or the fallback (none learned yet)."""
     if lockstep or not values["watchdog"]:
-        return 0.0
+        return 0.0, "off"
     if values["command_timeout"] > 0:
-        return float(values["command_timeout"])
+        return float(values["command_timeout"]), "command_timeout"
     period = values["expected_command_period"]
-    return AUTO_TIMEOUT_PERIODS * period if period > 0 else AUTO_TIMEOUT_S
+    if period > 0:
+        return AUTO_TIMEOUT_PERIODS * period, "expected_command_period"
+    if learned is None or learned.period is None:
+        return AUTO_TIMEOUT_S, "fallback"
+    return learned.timeout, "learned"
 
 
 class Brakes(Protocol):
@@ -124,12 +148,14 @@ class RobotBoundary:
         self.extra_values = extra_values or dict
         self.before_command = before_command
         self.faults_extra: list[str] = []  # the robot's own faults (bus, calibration)
+        self.period = CommandPeriod()
+        timeout, self.timeout_source = command_timeout(values, lockstep, self.period)
         self.safety = SafetySupervisor(
             CommandAcceptance(AcceptanceConfig(
                 robot.n_cables, robot.tension_min, robot.tension_max,
                 values["clip_tolerance"], values["max_command_age"],
                 values["future_tolerance"], values["tension_rate_limit"])),
-            Watchdog(command_timeout(values, lockstep), values["resume_commands"]),
+            Watchdog(timeout, values["resume_commands"]),
             WorkspaceGuard(robot.workspace, values["workspace_margin"]))
         self.window = RecentWindow(values["diagnostics_window"])
         self.last_controller = ""
@@ -142,11 +168,18 @@ class RobotBoundary:
                                                   ESTOP_QOS)
         self.services = [node.create_service(Trigger, "~/estop", self._on_estop_service),
                          node.create_service(Trigger, "~/reset_estop", self._on_reset_estop)]
+        # a controller's rate changed or the arbiter switched: the period may change (lockstep
+        # has no watchdog)
+        self.events_sub = None if lockstep else node.create_subscription(
+            ParameterEvent, "/parameter_events", self._on_parameter_event,
+            qos_profile_parameter_events)
 
     def destroy(self) -> None:
         """Remove the reader, e-stop topic and services and the diagnostics publisher."""
         self.node.destroy_subscription(self.command_sub)
         self.node.destroy_subscription(self.estop_sub)
+        if self.events_sub is not None:
+            self.node.destroy_subscription(self.events_sub)
         for service in self.services:
             self.node.destroy_service(service)
         self.node.destroy_publisher(self.diag_pub)
@@ -156,7 +189,7 @@ class RobotBoundary:
         """Apply committed changes of :data:`PARAMETERS` (others are ignored)."""
         self.values.update({k: v for k, v in changes.items() if k in PARAMETERS.params})
         values = self.values
-        self.safety.watchdog.timeout = command_timeout(values, self.lockstep)
+        self._update_timeout()
         self.safety.watchdog.resume_after = values["resume_commands"]
         config = self.safety.acceptance.config
         config.clip_tolerance = values["clip_tolerance"]
@@ -166,6 +199,34 @@ class RobotBoundary:
         if "diagnostics_window" in changes:
             self.window = RecentWindow(changes["diagnostics_window"])
 
+    def _update_timeout(self) -> None:
+        timeout, self.timeout_source = command_timeout(self.values, self.lockstep, self.period)
+        self.safety.watchdog.timeout = timeout
+
+    def describe_timeout(self) -> str:
+        """The watchdog timeout in effect, in words (for a log line)."""
+        timeout = self.safety.watchdog.timeout
+        if self.timeout_source == "off":
+            return "off"
+        if self.timeout_source == "fallback":
+            return f"{timeout} s until the command period is learned"
+        return f"{timeout:.3f} s ({self.timeout_source})"
+
+    def _on_parameter_event(self, event: ParameterEvent) -> None:
+        """Another node's control_rate or active_controller changed: relearn the period."""
+        if event.node == self.node.get_fully_qualified_name():
+            return
+        names = sorted({p.name for p in event.changed_parameters} & RATE_PARAMETERS)
+        if not names:
+            return
+        self.period.forget()
+        was = self.timeout_source
+        self._update_timeout()
+        if was == "learned":
+            self.node.get_logger().info(
+                f"{', '.join(names)} changed on {event.node}: relearning the command period "
+                f"(watchdog {self.safety.watchdog.timeout} s until then)")
+
     # ----------------------------------------------------------------------- commands
     def _on_command(self, msg: CableForces) -> None:
         """Cheap for a rejected command: no allocation beyond the checks, throttled logging.
@@ -173,9 +234,13 @@ class RobotBoundary:
         commands queued ahead of its timer cannot starve it."""
         if self.before_command is not None:
             self.before_command()
-        now = self.node.get_clock().now().nanoseconds
-        tensions = self.safety.on_command(msg.tensions, stamp_to_ns(msg.header.stamp), now,
-                                          time.monotonic(), self.expected_stamp())
+        now, stamp = self.node.get_clock().now().nanoseconds, stamp_to_ns(msg.header.stamp)
+        tensions = self.safety.on_command(msg.tensions, stamp, now, time.monotonic(),
+                                          self.expected_stamp())
+        if self.safety.last_reason is None:  # valid (applied or held): its stamp counts
+            self.period.observe(stamp * 1e-9)
+            if self.timeout_source in ("learned", "fallback"):
+                self._update_timeout()
         self.report_events()
         if tensions is None:
             reason = self.safety.last_reason
@@ -288,7 +353,9 @@ class RobotBoundary:
         values: dict[str, Any] = dict(
             totals, holding=self.holding, braked=self.brakes.braked,
             estop=safety.estop.latched, workspace="fault" if safety.guard.tripped else "ok",
-            watchdog=watchdog, command_timeout=safety.watchdog.timeout,
+            watchdog=watchdog, command_timeout=round(safety.watchdog.timeout, 6),
+            command_timeout_source=self.timeout_source,
+            command_period="none" if self.period.period is None else round(self.period.period, 6),
             last_command_age="none" if age is None else f"{age:.3f}",
             controller=self.last_controller)
         values.update({f"recent_{k}": v for k, v in recent.items() if k in

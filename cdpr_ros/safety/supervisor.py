@@ -46,7 +46,7 @@ class SafetySupervisor:
         if self.watchdog.holding:
             age = self.watchdog.age(now)
             out.append(f"watchdog hold: no valid command for {age:.3f} s "
-                       f"(timeout {self.watchdog.timeout} s; resumes after "
+                       f"(timeout {self.watchdog.timeout:.3g} s; resumes after "
                        f"{self.watchdog.resume_after} consecutive fresh ones)")
         return out
 
