@@ -15,8 +15,10 @@ import json
 import sys
 
 from cdpr_ros.bags import BagError, format_summary, reindex, summarize
+from cdpr_ros.cli import interruptible
 
 
+@interruptible("cdpr-bag")
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="cdpr-bag", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)

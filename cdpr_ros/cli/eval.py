@@ -17,6 +17,7 @@ import sys
 from collections.abc import Mapping
 from pathlib import Path
 
+from cdpr_ros.cli import interruptible
 from cdpr_ros.evaluation.experiments import (
     EXPERIMENTS,
     available_controllers,
@@ -305,6 +306,7 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+@interruptible("cdpr-eval")
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:

@@ -15,6 +15,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from cdpr_ros.cli import interruptible
 from cdpr_ros.paths import config_dir, policies_dir
 
 
@@ -105,6 +106,7 @@ def tune_main(argv: list[str]) -> int:
     return 0
 
 
+@interruptible("cdpr-train")
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv[:1] == ["export"]:

@@ -176,12 +176,20 @@ class GraphClient:
         self.thread.start()
 
     def _spin(self) -> None:
+        from rclpy.executors import ExternalShutdownException, ShutdownException
+
         while not self._stop and self.context.ok():
             with self.lock:
                 actions, self._between_spins = self._between_spins, []
             for action in actions:
                 action()
-            self.executor.spin_once(timeout_sec=0.05)
+            try:
+                self.executor.spin_once(timeout_sec=0.05)
+            except (ExternalShutdownException, ShutdownException):
+                # The context went down while the executor waited: in a node process
+                # (foxglove_bridge) rclpy's SIGINT / SIGTERM handler shuts every context
+                # down, this private one too. The thread ends; the process is stopping.
+                return
 
     def destroy_publisher(self, publisher: Any, timeout: float = 5.0) -> None:
         """Destroy ``publisher`` on the spin thread, between two spins. Destroyed from another

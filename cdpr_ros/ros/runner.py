@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import sys
+import threading
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -13,7 +14,7 @@ from rclpy.node import Node
 
 from cdpr_ros.ros.introspection import apply_service_introspection
 from cdpr_ros.ros.scheduling import THREAD_PRIORITY, apply_thread_priority
-from cdpr_ros.ros.shutdown import ShutdownGuard
+from cdpr_ros.ros.shutdown import ShutdownGuard, StopRequest
 
 
 def make_executor(kind: str):
@@ -70,9 +71,12 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
     """Init rclpy, spin the node until Ctrl-C / SIGTERM, shut down within a bound.
 
     The executor comes from ``CDPR_EXECUTOR`` (``events`` by default, ``single`` to fall back).
-    rclpy's signal handlers turn SIGINT and SIGTERM into a context shutdown, which ends the loop;
-    from then on :class:`~cdpr_ros.ros.shutdown.ShutdownGuard` bounds the rest: the node's
-    ``close`` first, then the DDS teardown, and a hard exit if that is stuck.
+    SIGINT and SIGTERM are a :class:`~cdpr_ros.ros.shutdown.StopRequest` (no exception, no
+    context shutdown under running callbacks): the loop ends at its next turn, and from the
+    signal on :class:`~cdpr_ros.ros.shutdown.ShutdownGuard` bounds the rest: the node's
+    ``close`` first (on a live context), then the DDS teardown, and a hard exit if that is
+    stuck. A stop, also one that comes while the node is being made, exits 0 with no
+    traceback (issue #22).
     """
     return run_nodes([factory], args)
 
@@ -88,15 +92,21 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
     from rclpy.exceptions import NameValidationException, ParameterException
     from rclpy.executors import ExternalShutdownException
     from rclpy.impl.implementation_singleton import rclpy_implementation
+    from rclpy.signals import SignalHandlerOptions
 
     argv = sys.argv if args is None else args
+    # SIGINT / SIGTERM: our request, not rclpy's handlers (cdpr_ros.ros.shutdown); signal
+    # handlers can only be set from the main thread: elsewhere rclpy's are kept.
+    main = threading.current_thread() is threading.main_thread()
+    stop = StopRequest() if main else None
     try:
-        rclpy.init(args=argv)
+        rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO if main
+                   else SignalHandlerOptions.ALL)
     except rclpy_implementation.RCLError as exc:  # e.g. a malformed --ros-args rule
         print(f"error: {exc}".split(", at ")[0], file=sys.stderr)
         return 2
     guard = ShutdownGuard(os.path.basename(argv[0]) if argv else "node")
-    guard.watch(rclpy.get_default_context())
+    guard.watch(rclpy.get_default_context(), stop.event if stop is not None else None)
     nodes: list[Node] = []
     spinning = False
     try:
@@ -115,24 +125,32 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
         # spin_once in a loop rather than spin(): the EventsExecutor's spin() never returns to
         # Python, so Ctrl-C / SIGTERM would go unnoticed (measured here).
         spinning = True
-        while rclpy.ok():
+        while rclpy.ok() and not (stop is not None and stop.is_set()):
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except ParameterException as exc:  # wrong type, out of range, read-only, ...
-        print(f"[{guard.name}] error: {parameter_error(exc, argv, guard.name)}", file=sys.stderr)
-        return 1
-    except (ValueError, FileNotFoundError, RuntimeError, NameValidationException) as exc:
-        if spinning and not rclpy.ok():
-            # Raised by the executor once the context was shut down (Ctrl-C / SIGTERM): the
-            # EventsExecutor can still hand a callback an entity being torn down (seen at a
-            # 500 Hz sim's stop: "Unable to convert call argument '0' to Python object").
-            # The node was told to stop and stopped; say so and exit 0.
-            print(f"[{guard.name}] note: {exc} (raised while shutting down)", file=sys.stderr)
+    except Exception as exc:
+        if not rclpy.ok():
+            # Raised once the context was shut down (by rclpy's handlers off the main thread,
+            # or by the node itself: the bag player when done). Spinning, the EventsExecutor
+            # can still hand a callback an entity being torn down (seen at a 500 Hz sim's
+            # stop: "Unable to convert call argument '0' to Python object"); starting, the
+            # node's next rclpy call fails ("rclpy.init() has not been called"). The node was
+            # told to stop and stopped; say so in one line and exit 0.
+            when = "shutting down" if spinning else "starting"
+            print(f"[{guard.name}] note: {' '.join(str(exc).split())} (raised while {when})",
+                  file=sys.stderr)
             return 0
-        # Bad parameters or files at start-up: one clear line, no traceback spew.
-        print(f"[{guard.name}] error: {exc}", file=sys.stderr)
-        return 1
+        if isinstance(exc, ParameterException):  # wrong type, out of range, read-only, ...
+            print(f"[{guard.name}] error: {parameter_error(exc, argv, guard.name)}",
+                  file=sys.stderr)
+            return 1
+        if isinstance(exc, (ValueError, FileNotFoundError, RuntimeError,
+                            NameValidationException)):
+            # Bad parameters or files at start-up: one clear line, no traceback spew.
+            print(f"[{guard.name}] error: {exc}", file=sys.stderr)
+            return 1
+        raise
     finally:
         guard.arm()
         for node in reversed(nodes):

@@ -1,9 +1,15 @@
-"""A bound on shutdown: once a node is told to stop, its process is gone within a few seconds.
+"""Stop requests and a bound on shutdown: a node told to stop is gone within a few seconds.
+
+:class:`StopRequest` turns SIGINT and SIGTERM into a request the node loop sees, and nothing
+else (issue #22): rclpy's own handlers shut the context down from the signal, under callbacks
+still running (a publish then fails, and the EventsExecutor logs it FATAL with its stack), and
+SIGINT also raised KeyboardInterrupt wherever the main thread was. With the request, the loop
+stops spinning first, the nodes' ``close`` runs on a live context, and the context goes last.
 
 Fast DDS can spin in ``destroy_participant`` for a minute at 100 % CPU (issue #11: a restarted
-``sim_node`` ignored SIGINT and SIGTERM for > 50 s). :class:`ShutdownGuard` watches the rclpy
-context from a thread; from the moment it goes down (SIGINT / SIGTERM: rclpy's handler shuts it
-down) or the node loop ends, the normal shutdown has ``grace`` seconds. The node's ``close``
+``sim_node`` ignored SIGINT and SIGTERM for > 50 s). :class:`ShutdownGuard` watches the stop
+request and the rclpy context from a thread; from the signal (or the context going down, or
+the node loop ending) the normal shutdown has ``grace`` seconds. The node's ``close``
 (files: the bag recorder's split and metadata) runs first and is waited for (up to
 ``close_limit`` more seconds); after that the DDS teardown is not: past the deadline the guard
 prints one line, flushes the streams and leaves with ``os._exit(EXIT_HARD)``. Two backstops
@@ -21,12 +27,48 @@ import signal
 import sys
 import threading
 import time
+from types import FrameType
 from typing import Any
 
 SHUTDOWN_GRACE_S = 5.0  # from the signal to a hard exit
 CLOSE_LIMIT_S = 30.0  # extra time a running close() (files) gets before the hard exit
 BACKSTOP_S = 2.0  # faulthandler, then SIGALRM, each this much after the previous bound
 EXIT_HARD = 1
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+class StopRequest:
+    """SIGINT / SIGTERM as a request to stop (see the module docstring); main thread only.
+
+    The signal is seen at once by a thread (``signal.set_wakeup_fd``: written in C by the
+    interpreter's handler, whichever thread the signal hits and whatever holds the GIL), which
+    sets :attr:`event`; the Python-level handler does nothing, so no exception is raised.
+    """
+
+    def __init__(self) -> None:
+        self.event = threading.Event()
+        self.signal: signal.Signals | None = None
+        read, write = os.pipe()
+        os.set_blocking(write, False)
+        for sig in STOP_SIGNALS:
+            signal.signal(sig, _requested)
+        signal.set_wakeup_fd(write, warn_on_full_buffer=False)
+        threading.Thread(target=self._wait, args=(read,), name="cdpr-stop-request",
+                         daemon=True).start()
+
+    def _wait(self, read: int) -> None:
+        while data := os.read(read, 1):  # one byte per signal that has a Python handler
+            if data[0] in STOP_SIGNALS:
+                self.signal = signal.Signals(data[0])
+                self.event.set()
+                return
+
+    def is_set(self) -> bool:
+        return self.event.is_set()
+
+
+def _requested(signum: int, frame: FrameType | None) -> None:
+    """The Python-level half of a stop signal: nothing (:class:`StopRequest` saw it)."""
 
 
 class ShutdownGuard:
@@ -41,10 +83,11 @@ class ShutdownGuard:
         self.closing = False
         self._lock = threading.Lock()
 
-    def watch(self, context: Any) -> None:
-        """Arm when ``context`` goes down (rclpy's SIGINT / SIGTERM handler), from a thread."""
-        threading.Thread(target=self._run, args=(context,), name="cdpr-shutdown-guard",
-                         daemon=True).start()
+    def watch(self, context: Any, stop: threading.Event | None = None) -> None:
+        """Arm when ``context`` goes down or ``stop`` is set (:class:`StopRequest`), from a
+        thread."""
+        threading.Thread(target=self._run, args=(context, stop or threading.Event()),
+                         name="cdpr-shutdown-guard", daemon=True).start()
 
     def arm(self) -> None:
         """Start the bound now (idempotent); the last-resort SIGALRM goes with it."""
@@ -71,12 +114,12 @@ class ShutdownGuard:
         faulthandler.dump_traceback_later(left + BACKSTOP_S, exit=True, file=sys.stderr)
         self._alarm(left + 2 * BACKSTOP_S)
 
-    def _run(self, context: Any) -> None:
+    def _run(self, context: Any, stop: threading.Event) -> None:
         while self.deadline is None:
-            if not context.ok():
+            if stop.is_set() or not context.ok():
                 self.arm()
                 break
-            time.sleep(0.05)
+            stop.wait(0.05)
         assert self.deadline is not None
         while True:
             now = time.monotonic()
