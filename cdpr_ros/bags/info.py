@@ -53,11 +53,9 @@ def summarize(path: str | Path) -> BagSummary:
         meta = read_metadata(path) if path.is_dir() else {}
         storage = meta.get("storage_identifier") or (
             "mcap" if files and files[0].endswith(".mcap") else "sqlite3")
-        mode = bag.reader.compression_mode or ""
         chunk = _mcap_chunk_compression(bag) if storage == "mcap" else ""
-        compression = ", ".join(x for x in (
-            f"{bag.reader.compression_format} ({mode})" if mode else "",
-            f"{chunk} (mcap chunks)" if chunk else "") if x) or "none"
+        compression = ", ".join(
+            bag.compression + ([f"{chunk} (mcap chunks)"] if chunk else [])) or "none"
         bounds = bag.bounds()
         topics: dict[str, TopicSummary] = {}
         for conn in bag.connections:

@@ -11,7 +11,10 @@ from typing import Any
 
 import yaml
 
+from cdpr_ros.bags.errors import BagError
+
 STORAGE_SUFFIXES = (".mcap", ".db3")
+MIN_VERSION, MAX_VERSION = 4, 9  # the metadata.yaml versions a bag folder may have
 ACTIVE_DIR = ".active"  # the split being written lives here until it is closed
 EMPTY_START = 2**63 - 1  # rosbag2's starting_time of a bag without messages
 
@@ -33,6 +36,21 @@ def read_metadata(path: Path) -> dict[str, Any]:
         return dict(data["rosbag2_bagfile_information"])
     except (OSError, yaml.YAMLError, KeyError, TypeError):
         return {}
+
+
+def check_version(path: Path) -> None:
+    """Refuse a ``<path>/metadata.yaml`` whose ``version`` is not one that is read here (4 to
+    9); one without a version, or unreadable, passes (the reader says what is wrong)."""
+    if "version" not in (meta := read_metadata(path)):
+        return
+    version = meta["version"]
+    if isinstance(version, bool) or not isinstance(version, int):
+        raise BagError(f"{path / 'metadata.yaml'}: version must be an integer (rosbag2 writes "
+                       f"{MIN_VERSION} to {MAX_VERSION}), got {version!r}")
+    if not MIN_VERSION <= version <= MAX_VERSION:
+        raise BagError(f"{path / 'metadata.yaml'}: metadata version {version} is not supported: "
+                       f"this reader takes versions {MIN_VERSION} to {MAX_VERSION} (ROS 2 Foxy "
+                       f"to Jazzy)")
 
 
 def write_metadata(path: Path, info: dict[str, Any]) -> None:

@@ -1,5 +1,6 @@
-"""Playback without ROS: which bag topics play where, the time window, and the clock mapping
-bag time to monotonic time through rate changes and pauses."""
+"""Playback without ROS: which bag topics play where, the time window, the clock mapping
+bag time to monotonic time through rate changes and pauses, and the summary of what was
+delivered."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ import time
 from collections import deque
 from collections.abc import Callable, Collection, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Generic, TypeVar
+from typing import Any, Generic, TypeVar
 
 from rosbags.interfaces import Connection
 
@@ -86,6 +87,21 @@ class PlaybackPlan:
     skipped: dict[str, str] = field(default_factory=dict)  # bag topic -> its type, and why
     missing: list[str] = field(default_factory=list)  # requested topics in none of the bags
     unused_remaps: list[str] = field(default_factory=list)  # remap sources in none of them
+
+    def skipped_list(self) -> str:
+        """The skipped topics as '/topic [type]', by name."""
+        return ", ".join(f"{t} [{m}]" for t, m in sorted(self.skipped.items()))
+
+    def why_nothing(self, selection: Mapping[str, Any], bag_topics: Iterable[str]) -> str:
+        """Why no topic plays: the types that cannot, or the selection (the ``topics``,
+        ``regex`` and ``exclude`` values) that chose none of ``bag_topics``."""
+        if self.skipped:
+            return f"no type this Python can publish: {self.skipped_list()}"
+        chosen = [f"topics {list(selection['topics'])}"] if selection["topics"] else []
+        chosen += [f"{k} {selection[k]!r}" for k in ("regex", "exclude") if selection[k]]
+        verb = "selects" if len(chosen) == 1 else "select"
+        return (f"{' and '.join(chosen)} {verb} none of its topics "
+                f"({', '.join(sorted(set(bag_topics)))})")
 
 
 def plan_playback(bags: Sequence[Sequence[Connection]], only: Collection[str],
@@ -169,3 +185,61 @@ class Prefetch(Generic[T]):
         if self._ended:
             raise StopIteration
         return next(self._items)
+
+
+ACK_POLL = 0.02  # s between acknowledgement checks
+
+
+@dataclass
+class Delivery:
+    """What a playback publisher sent on one topic and what its readers acknowledged."""
+
+    topic: str
+    qos: str  # the publisher's QoS in words (qos_words)
+    published: int
+    subscribers: int  # matched when playback ended
+    acked: bool | None  # all acknowledged by every subscriber in time; None: best effort
+
+
+def qos_words(profile: Any) -> str:
+    """An rclpy QoSProfile as 'reliable, volatile, keep_last 1000' (duck-typed)."""
+    return (f"{profile.reliability.name}, {profile.durability.name}, {profile.history.name}"
+            f" {profile.depth}").lower()
+
+
+def poll_until(checks: Mapping[str, Callable[[], bool]], deadline: float,
+               wait: Callable[[float], bool], now: Callable[[], float] = time.monotonic,
+               ) -> set[str]:
+    """The keys of ``checks`` that passed, all polled together until each has passed or
+    ``now()`` reaches ``deadline``; ``wait(s)`` sleeps between rounds (True: give up)."""
+    passed: set[str] = set()
+    while True:
+        passed |= {key for key, check in checks.items() if key not in passed and check()}
+        if len(passed) == len(checks) or now() >= deadline or wait(ACK_POLL):
+            return passed
+
+
+def delivery_report(deliveries: Sequence[Delivery], ack_timeout_s: float) -> tuple[str, bool]:
+    """The player's last line: per topic what was published and what its subscribers
+    acknowledged, or that it cannot be known (best effort, no subscriber); and False if a
+    reliable topic's subscribers did not acknowledge everything within ``ack_timeout_s``."""
+    parts, complete, acked = [], True, False
+    for d in deliveries:
+        if not d.published:
+            parts.append(f"{d.topic}: 0 published")
+            continue
+        if d.acked is None:
+            fate = "delivery unknown (best effort: nothing is acknowledged)"
+        elif not d.subscribers:
+            fate = "delivery unknown (no subscriber when playback ended)"
+        elif d.acked:
+            fate, acked = f"all acknowledged by its {d.subscribers} subscriber(s)", True
+        else:
+            complete = False
+            fate = (f"NOT all acknowledged by its {d.subscribers} subscriber(s) within "
+                    f"ack_timeout {ack_timeout_s:g} s")
+        parts.append(f"{d.topic}: {d.published} published, {fate} [{d.qos}]")
+    total = sum(d.published for d in deliveries)
+    note = ("; acknowledged means queued at the subscriber: one that keeps the last N drops "
+            "the oldest when more than N arrive before it takes them") if acked else ""
+    return f"playback done: {total} message(s) published; " + "; ".join(parts) + note, complete

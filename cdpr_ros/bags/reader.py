@@ -1,28 +1,40 @@
 """Reading rosbag2 bags: folders (metadata versions 4 to 9, MCAP or sqlite3, split or not) and
-single .mcap / .db3 files, without writing anything beside them."""
+single .mcap / .db3 files (zstd-compressed too), without writing anything beside them."""
 
 from __future__ import annotations
 
 import shutil
 import sqlite3
+import sys
 import tempfile
 from collections.abc import Iterator, Sequence
 from contextlib import closing
-from pathlib import Path
+from pathlib import Path, PurePath
 from typing import Any
 
 from rosbags.interfaces import Connection
 from rosbags.rosbag2 import Reader
 
 from cdpr_ros.bags.errors import BagError, oneline
-from cdpr_ros.bags.metadata import STORAGE_SUFFIXES, read_metadata
+from cdpr_ros.bags.metadata import STORAGE_SUFFIXES, check_version, read_metadata
 
-MIN_VERSION, MAX_VERSION = 4, 9  # the metadata.yaml versions a bag folder may have
+if sys.version_info >= (3, 14):
+    from compression import zstd
+else:  # the zstd module rosbags itself uses
+    from backports import zstd
+
+ZSTD_MAGIC = b"\x28\xb5\x2f\xfd"  # the first four bytes of every zstd frame
+ZSTD_SUFFIXES = tuple(s + ".zstd" for s in STORAGE_SUFFIXES)  # --compression-mode file
 
 
 class BagReader:
     """An open rosbag2 bag: a folder (metadata versions 4 to 9, MCAP or sqlite3, split or not),
     or a single .mcap / .db3 file without metadata.yaml. Every failure is a one-line BagError.
+
+    Compression is found in the data, not only taken from metadata.yaml: messages stored as
+    zstd frames (``--compression-mode message``) are decompressed whatever metadata.yaml says
+    or without one, and a single ``.db3.zstd`` / ``.mcap.zstd`` file (``--compression-mode
+    file``) is decompressed into a temp dir; ``compression`` says what was found.
 
     Nothing is written beside the bag: rosbags opens sqlite3 files with ``immutable=1``, so a
     WAL-mode .db3 gets no -wal/-shm files. A bag that has a non-empty -wal file beside it (a
@@ -33,33 +45,78 @@ class BagReader:
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
         self._tmp: tempfile.TemporaryDirectory[str] | None = None
-        source = self._resolve(self.path)
-        if _has_wal(source):
-            source = self._checkpointed_copy(source)
+        self.compression: list[str] = []  # what was found, e.g. 'zstd (message)'; [] none
+        self.decompressed = 0  # messages read so far that were stored as zstd frames
         try:
+            source = self._resolve(self.path)
+            if _has_wal(source):
+                source = self._checkpointed_copy(source)
             self.reader = Reader(source)
             self.reader.open()
+            self._find_compression()
         except Exception as exc:
+            if hasattr(self, "reader"):
+                self.close()
             self._cleanup()
+            if isinstance(exc, BagError):
+                raise
             raise BagError(f"cannot read bag {self.path}: {oneline(exc)}") from None
 
-    @staticmethod
-    def _resolve(path: Path) -> Path:
+    def _resolve(self, path: Path) -> Path:
         if not path.exists():
             raise BagError(f"no such bag: {path}")
         if path.is_dir() and (path / "metadata.yaml").is_file():
-            _check_version(path)
+            check_version(path)
+            _check_file_compression(path)
         if path.is_dir() and not (path / "metadata.yaml").exists():
             files = sorted(p for p in path.iterdir() if p.suffix in STORAGE_SUFFIXES)
+            packed = sorted(p for p in path.iterdir() if p.name.endswith(ZSTD_SUFFIXES))
             if len(files) == 1:
                 return files[0]
+            if not files and len(packed) == 1:
+                return self._unpacked(packed[0])
             if not files and (hint := compressed_files_hint(path)):
                 raise BagError(hint)
             raise BagError(f"{path} has no metadata.yaml and {len(files)} storage files; "
                            "give one .mcap/.db3 file instead")
+        if path.is_file() and path.name.endswith(ZSTD_SUFFIXES):
+            return self._unpacked(path)
         if path.is_file() and path.suffix not in STORAGE_SUFFIXES:
-            raise BagError(f"not a bag: {path} (expected a bag folder, a .mcap or a .db3 file)")
+            raise BagError(f"not a bag: {path} (expected a bag folder, a .mcap or a .db3 file, "
+                           "or one compressed as .mcap.zstd / .db3.zstd)")
         return path
+
+    def _unpacked(self, packed: Path) -> Path:
+        """``packed`` (a whole-file zstd split) decompressed into a temp dir."""
+        self._tmp = tempfile.TemporaryDirectory(prefix="cdpr-bag-")
+        dest = Path(self._tmp.name) / packed.name.removesuffix(".zstd")
+        try:
+            with zstd.open(packed, "rb") as src, dest.open("wb") as out:
+                shutil.copyfileobj(src, out)
+        except (OSError, zstd.ZstdError, EOFError) as exc:
+            raise BagError(f"cannot decompress {packed}: {oneline(exc)}") from None
+        self.compression.append("zstd (file)")
+        return dest
+
+    def _find_compression(self) -> None:
+        """What the first message of each file says: zstd frames or not (CDR starts with its
+        encapsulation header, 0x00 first). Frames where metadata.yaml states none are
+        decompressed by :meth:`messages`; plain messages where it states them are refused."""
+        stated = self.reader.compression_mode
+        if stated == "file":
+            self.compression.append(f"{self.reader.compression_format} (file)")
+        framed = {Path(str(s.path)).name: first[:4] == ZSTD_MAGIC for s in self.storages()
+                  if (first := _first_message(s)) is not None}
+        if stated == "message":
+            if plain := [name for name, frame in framed.items() if not frame]:
+                raise BagError(f"{self.path / 'metadata.yaml'} says compression_mode: message, "
+                               f"but the messages of {plain[0]} are not zstd frames; run "
+                               f"cdpr-bag reindex {self.path} to rewrite it from the files")
+            self.compression.append(f"{self.reader.compression_format} (message)")
+        elif any(framed.values()):
+            said = (f"; metadata.yaml says {stated or 'none'}"
+                    if (self.path / "metadata.yaml").is_file() else "")
+            self.compression.append(f"zstd (message, found in the data{said})")
 
     def _checkpointed_copy(self, source: Path) -> Path:
         self._tmp = tempfile.TemporaryDirectory(prefix="cdpr-bag-")
@@ -125,9 +182,13 @@ class BagReader:
 
     def messages(self, connections: Sequence[Connection] = (), start: int | None = None,
                  stop: int | None = None) -> Iterator[tuple[Connection, int, bytes]]:
-        """Messages in storage order (file by file, by time stamp in each), as `ros2 bag play`."""
+        """Messages in storage order (file by file, by time stamp in each), as `ros2 bag play`,
+        decompressed."""
         try:
             for conn, stamp, data in self.reader.messages(connections, start, stop):
+                if data[:4] == ZSTD_MAGIC:  # stored compressed, metadata.yaml not saying so
+                    data = zstd.decompress(data)
+                    self.decompressed += 1
                 yield conn, stamp, bytes(data)
         except Exception as exc:
             raise BagError(f"cannot read messages from {self.path}: {oneline(exc)}") from None
@@ -160,18 +221,45 @@ def compressed_files_hint(path: Path) -> str | None:
             f"{path}/*.zstd), then run cdpr-bag reindex {path}")
 
 
-def _check_version(path: Path) -> None:
-    """Refuse a metadata.yaml whose ``version`` is not one this reader takes (4 to 9)."""
-    if "version" not in (meta := read_metadata(path)):
-        return  # unreadable or without one: rosbags says what is wrong
-    version = meta["version"]
-    if isinstance(version, bool) or not isinstance(version, int):
-        raise BagError(f"{path / 'metadata.yaml'}: version must be an integer (rosbag2 writes "
-                       f"{MIN_VERSION} to {MAX_VERSION}), got {version!r}")
-    if not MIN_VERSION <= version <= MAX_VERSION:
-        raise BagError(f"{path / 'metadata.yaml'}: metadata version {version} is not supported: "
-                       f"this reader takes versions {MIN_VERSION} to {MAX_VERSION} (ROS 2 Foxy "
-                       f"to Jazzy)")
+def _check_file_compression(path: Path) -> None:
+    """Refuse a folder whose metadata.yaml lists zstd-compressed files without saying
+    ``compression_mode: file``, or says so of files that are not."""
+    meta = read_metadata(path)
+    whole = str(meta.get("compression_mode") or "").lower() == "file"
+    for name in meta.get("relative_file_paths") or []:
+        file = path / PurePath(str(name)).name
+        try:
+            with file.open("rb") as fh:
+                packed = fh.read(4) == ZSTD_MAGIC
+        except OSError:
+            continue  # missing: rosbags names it
+        if packed != whole:
+            said = f"compression_mode: {meta.get('compression_mode') or 'none'}"
+            raise BagError(
+                f"{path / 'metadata.yaml'} says {said}, but {file.name} is "
+                + ("a zstd-compressed file: decompress it (zstd -d --rm) and run cdpr-bag "
+                   f"reindex {path}" if packed else "not zstd-compressed: run cdpr-bag "
+                   f"reindex {path} to rewrite metadata.yaml from the files"))
+
+
+def _first_message(storage: Any) -> bytes | None:
+    """The bytes of a storage file's first message (sqlite3: the first row stored), or None if
+    it has none or it cannot be read here (reading the messages then says what is wrong)."""
+    try:
+        if (db := getattr(storage, "dbconn", None)) is not None:  # no scan of the table
+            row = db.execute("SELECT data FROM messages LIMIT 1").fetchone()
+            return None if row is None else bytes(row[0])
+        meta = storage.metadata
+        if not meta.message_count:
+            return None
+        stream = storage.messages(storage.connections, meta.start_time, meta.start_time + 1)
+        try:
+            first = next(stream, None)
+        finally:
+            stream.close()
+        return None if first is None else bytes(first[2])
+    except Exception:  # a damaged file: BagReader.messages reports it where it reads
+        return None
 
 
 def _has_wal(path: Path) -> bool:

@@ -12,14 +12,13 @@ from cdpr_ros.bags.definitions import definition_hash
 from cdpr_ros.bags.errors import BagError
 from cdpr_ros.bags.metadata import (
     EMPTY_START,
+    check_version,
     read_metadata,
     split_files,
     time_span,
     write_metadata,
 )
 from cdpr_ros.bags.reader import BagReader, compressed_files_hint
-
-ZSTD_MAGIC = b"\x28\xb5\x2f\xfd"  # the first four bytes of every zstd frame
 
 
 def reindex(path: str | Path) -> dict[str, Any]:
@@ -28,13 +27,19 @@ def reindex(path: str | Path) -> dict[str, Any]:
     The recovery for a recorder killed while it closed a split (the split file is complete but
     not yet listed) or a lost metadata.yaml. Files that cannot be read (a truncated split) are
     an error; the open split of a killed recorder is under .active/ and is not looked at.
-    Messages stored as zstd frames (sqlite3 with per-message compression) are recorded as
-    ``compression_format: zstd``, ``compression_mode: message``, so that they are decompressed
-    when read; whole-file compressed splits (``.db3.zstd``) are refused with what to do.
+    Messages stored as zstd frames (per-message compression) are recorded as
+    ``compression_format: zstd``, ``compression_mode: message``, others as uncompressed;
+    whole-file compressed splits (``.db3.zstd``) are refused with what to do, and so is a
+    metadata.yaml of a version the reader refuses (nothing is rewritten then).
     """
     path = Path(path)
     if not path.is_dir():
         raise BagError(f"not a bag folder: {path}")
+    try:  # what info and the player refuse is not rewritten either
+        check_version(path)
+    except BagError as exc:
+        raise BagError(f"{exc}; nothing rewritten (delete it to rebuild it from the files)") \
+            from None
     files = split_files(path)
     if not files:
         raise BagError(compressed_files_hint(path) or f"no .mcap or .db3 files in {path}")
@@ -48,9 +53,10 @@ def reindex(path: str | Path) -> dict[str, Any]:
     for file in files:
         counts: dict[int, int] = {}
         with BagReader(file) as bag:
-            for conn, _, data in bag.messages():
+            for conn, _, _ in bag.messages():
                 counts[conn.id] = counts.get(conn.id, 0) + 1
-                framed[data.startswith(ZSTD_MAGIC)] += 1
+            framed[True] += bag.decompressed
+            framed[False] += sum(counts.values()) - bag.decompressed
             for conn in bag.connections:
                 key = (conn.topic, conn.msgtype)
                 if key not in topics:
@@ -73,9 +79,8 @@ def reindex(path: str | Path) -> dict[str, Any]:
         raise BagError(f"{path}: {framed[True]} of {framed[True] + framed[False]} messages are "
                        f"zstd frames and the rest are not; a bag compresses all or none")
     # a message stored as a zstd frame: the recorder compressed it (--compression-mode
-    # message); CDR itself starts with its encapsulation header (0x00 0x01 / 0x00 0x00)
-    compression = ("zstd", "message") if framed[True] else (
-        old.get("compression_format", ""), old.get("compression_mode", ""))
+    # message); the files are plain .mcap/.db3, whatever the old metadata.yaml said
+    compression = ("zstd", "message") if framed[True] else ("", "")
     start, duration = time_span(entries)
     info = {
         "version": 9, "storage_identifier": "mcap" if ".mcap" in kinds else "sqlite3",

@@ -4,7 +4,7 @@ The stored bytes are published as they are (raw publish), one scheduler thread s
 monotonic clock until each message is due. Topics whose type has no generated Python class here
 are skipped with one warning that lists them; a bag none of whose topics can play is an error
 (``allow_nothing_to_play`` plays it anyway). `topics:=[/cdpr/setpoint]` drives a live graph
-from recorded setpoints.
+from recorded setpoints. The last line says per topic what was published and acknowledged.
 """
 
 from __future__ import annotations
@@ -41,6 +41,7 @@ from cdpr_ros.bags import (
     playback_window,
     regex_error,
 )
+from cdpr_ros.bags.playback import Delivery, delivery_report, poll_until, qos_words
 from cdpr_ros.ros.params import Param, ParameterTable, topic_names_error
 from cdpr_ros.ros.runner import run_node
 
@@ -100,10 +101,10 @@ PARAMETERS = ParameterTable(
     Param("busy_wait", 0.001, "time before each message to busy-wait instead of sleeping: no "
           "wake-up latency on a loaded machine, for up to busy_wait x message rate of one core "
           "(0: always sleep)", unit="s", low=0.0, high=0.01, read_only=True),
-    Param("ack_timeout", 3.0, "time to wait before exiting for reliable subscribers to "
-          "acknowledge everything: a burst's lost samples are resent only while the player "
-          "lives (Fast DDS acks at its 3 s heartbeat; 0: exit at once)", unit="s", low=0.0,
-          high=60.0, read_only=True),
+    Param("ack_timeout", 3.0, "time to wait at the end for reliable subscribers to "
+          "acknowledge everything (the last line says which did): a burst's lost samples are "
+          "resent only while the player lives (Fast DDS acks at its 3 s heartbeat; 0: do not "
+          "wait)", unit="s", low=0.0, high=60.0, read_only=True),
     Param("allow_nothing_to_play", False, "play (and end at once) a bag with topics none of "
           "which can be played (types this Python cannot publish, or none selected by topics); "
           "false: refuse it with an error naming them", read_only=True),
@@ -200,16 +201,7 @@ class BagPlayer(Node):
                              lambda msgtype: import_message_class(msgtype) is not None,
                              compile_regex(values["regex"]), compile_regex(values["exclude"]))
         if any(bag_conns) and not plan.outputs and not values["allow_nothing_to_play"]:
-            if plan.skipped:
-                why = "no type this Python can publish: " + ", ".join(
-                    f"{t} [{m}]" for t, m in sorted(plan.skipped.items()))
-            else:
-                chosen = [f"topics {list(values['topics'])}"] if values["topics"] else []
-                chosen += [f"{k} {values[k]!r}" for k in ("regex", "exclude") if values[k]]
-                verb = "selects" if len(chosen) == 1 else "select"
-                why = (f"{' and '.join(chosen)} {verb} none of its topics ("
-                       + ", ".join(sorted({c.topic for conns in bag_conns for c in conns}))
-                       + ")")
+            why = plan.why_nothing(values, [c.topic for conns in bag_conns for c in conns])
             raise ValueError(f"nothing to play in {names}: {why}; set "
                              f"allow_nothing_to_play:=true to play it anyway")
         if plan.missing:
@@ -221,18 +213,17 @@ class BagPlayer(Node):
                                                _playback_qos(conn))
                     for out, (msgtype, conn) in plan.outputs.items()}
         if plan.skipped:
-            self.get_logger().warning(
-                f"skipping {len(plan.skipped)} topic(s) whose type this Python cannot publish: "
-                + ", ".join(f"{t} [{m}]" for t, m in sorted(plan.skipped.items())))
-        # (bag index, Connection.id) -> publisher
-        self._pubs: dict[tuple[int, int], Publisher] = {
+            self.get_logger().warning(f"skipping {len(plan.skipped)} topic(s) whose type this "
+                                      f"Python cannot publish: {plan.skipped_list()}")
+        self._pubs: dict[tuple[int, int], Publisher] = {  # by (bag index, Connection.id)
             key: by_topic[out] for key, out in plan.routes.items()}
         self._conns = [[c for c in conns if (i, c.id) in self._pubs]
                        for i, conns in enumerate(bag_conns)]
-        self._bag_pubs = list(by_topic.values())
-        self._busy_pubs = list({id(self._pubs[(i, c.id)]): self._pubs[(i, c.id)]
-                                for i, conns in enumerate(self._conns)
-                                for c in conns if c.msgcount}.values())
+        self._bag_pubs, self._routes = by_topic, plan.routes
+        self._sent = dict.fromkeys(by_topic, 0)  # messages published per output topic
+        busy = {plan.routes[(i, c.id)] for i, conns in enumerate(self._conns) for c in conns
+                if c.msgcount}
+        self._busy_pubs = [by_topic[t] for t in sorted(busy)]
         spans = [b for b in (bag.bounds() for bag in self._bags) if b is not None]
         bounds = (min(s for s, _ in spans), max(e for _, e in spans)) if spans else None
         self._start, self._stop_at = playback_window(bounds, values["start_offset"],
@@ -267,14 +258,11 @@ class BagPlayer(Node):
         ok = False
         try:
             if self._wait_for_subscribers() and not self._stop.wait(self._delay):
-                count = 0
                 while not self._stop.is_set():
-                    count += self._play_once()
+                    self._play_once()
                     if not self._loop or self._stop.is_set() or not any(self._conns):
                         break
                 ok = not self._stop.is_set()
-                if ok:
-                    self.get_logger().info(f"playback done: {count} message(s) published")
         except BagError as exc:
             self.error = str(exc)
             self.get_logger().error(self.error)
@@ -299,24 +287,30 @@ class BagPlayer(Node):
     def _finish(self, ok: bool) -> None:
         exiting = self._exit_when_done or self.error is not None
         try:
-            self._done_pub.publish(Bool(data=ok))
             deadline = time.monotonic() + self._ack_timeout
-            for pub in self._bag_pubs if exiting else []:
-                left = deadline - time.monotonic()
-                if left <= 0 or not pub.wait_for_all_acked(Duration(seconds=left)):
-                    break
-            # play_done: until a subscriber has it, a late one too (an empty bag ends before
-            # anyone has matched), for at most ack_timeout
-            while exiting and not self._stop.is_set() and time.monotonic() < deadline:
-                left = deadline - time.monotonic()
-                if (self._done_pub.get_subscription_count() > 0
-                        and self._done_pub.wait_for_all_acked(Duration(seconds=left))):
-                    break
-                self._stop.wait(0.02)
+            if ok or exiting:  # wait for the acks; say what each reader acknowledged
+                line, complete = delivery_report(self._deliveries(deadline), self._ack_timeout)
+                if ok:
+                    getattr(self.get_logger(), "info" if complete else "warning")(line)
+            self._done_pub.publish(Bool(data=ok))
+            done = self._done_pub  # until a subscriber has it, a late one too (an empty bag
+            if exiting:  # ends before anyone has matched), for at most ack_timeout
+                poll_until({"done": lambda: done.get_subscription_count() > 0
+                            and done.wait_for_all_acked(Duration())}, deadline, self._stop.wait)
         except Exception:  # shutting down underneath us
             return
         if exiting and not self._stop.is_set():
             self.context.try_shutdown()
+
+    def _deliveries(self, deadline: float) -> list[Delivery]:
+        """Per topic what was published, and acknowledged by ``deadline`` (monotonic s)."""
+        reliable = {t: p for t, p in self._bag_pubs.items()
+                    if p.qos_profile.reliability == ReliabilityPolicy.RELIABLE}
+        acked = poll_until({t: lambda p=p: p.wait_for_all_acked(Duration())
+                            for t, p in reliable.items()}, deadline, self._stop.wait)
+        return [Delivery(t, qos_words(p.qos_profile), self._sent[t], p.get_subscription_count(),
+                         t in acked if t in reliable else None)
+                for t, p in self._bag_pubs.items()]
 
     def _wait_for_subscribers(self) -> bool:
         if not self._wait_subs:
@@ -335,15 +329,14 @@ class BagPlayer(Node):
             self._stop.wait(0.02)
         return False
 
-    def _play_once(self) -> int:
-        """Play the window once (from a seek's time on after one); messages published."""
+    def _play_once(self) -> None:
+        """Play the window once (from a seek's time on after one)."""
         assert self._play_clock is not None
         position = self._start
         self._play_clock.restart(position)
         self._next_clock = time.monotonic_ns()
-        published = 0
         if not any(self._conns):
-            return 0
+            return
         while True:
             seek = None
             stream = self._stream(position)
@@ -351,20 +344,20 @@ class BagPlayer(Node):
                 for index, (conn, stamp, data) in stream:
                     outcome = self._sleep_until(stamp)
                     if outcome == STOPPED:
-                        return published
+                        return
                     if outcome == SEEK:
                         seek = self._seek_to
                         self._seek_to = None
                         break
                     if self._clock_pub is not None and self._clock_rate == 0:
                         self._publish_clock(stamp)
-                    self._pubs[(index, conn.id)].publish(data)
-                    published += 1
+                    self._pubs[key := (index, conn.id)].publish(data)
+                    self._sent[self._routes[key]] += 1
                     self._count_burst(stamp)
             finally:
                 self._prefetch = None
             if seek is None:
-                return published
+                return
             position = max(seek, self._start)
             self._play_clock.restart(position)  # paused stays paused, at the new time
             self.get_logger().info(f"seek to {position} ns")
