@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import fcntl
 import json
 import os
 import shutil
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -13,6 +15,8 @@ import yaml
 from rosbags.interfaces import Qos
 from rosbags.rosbag2 import Writer
 from rosbags.rosbag2.enums import CompressionFormat, CompressionMode, StoragePlugin
+from rosbags.rosbag2.storage_mcap import McapWriter
+from rosbags.rosbag2.storage_sqlite3 import Sqlite3Writer
 
 from cdpr_ros.bags.errors import BagError, oneline
 from cdpr_ros.bags.metadata import ACTIVE_DIR, time_span, write_metadata
@@ -20,6 +24,8 @@ from cdpr_ros.bags.metadata import ACTIVE_DIR, time_span, write_metadata
 STORAGES = ("mcap", "sqlite3")
 LOST_KEY = "lost_messages"  # custom_data: JSON {topic: count} of messages lost (bags.lost)
 COMPRESSIONS = ("none", "zstd")
+LOCK_FILE = ".lock"  # in .active/: flock'ed while a BagWriter writes (the kernel drops it at death)
+FLUSH_PERIOD = 0.5  # s: the default longest time a written message waits to be put on disk
 
 
 @dataclass(frozen=True)
@@ -40,8 +46,18 @@ class BagWriter:
     closed (max_duration, max_size, `split()` or `close()`), its file moves to
     ``<path>/<name>_<k>.mcap`` (or .db3) and ``<path>/metadata.yaml`` is rewritten (atomically)
     to list every closed split. So at any moment the folder is a complete, readable bag of all
-    closed splits; a kill -9 loses only the split being written (rosbags writes the MCAP index,
-    the sqlite3 commit and the metadata only on close).
+    closed splits.
+
+    The open split is put on disk (and fsynced) at most ``flush_period`` s after a message is
+    written (`write()` and `flush_if_due()` check; `flush()` forces it), so a kill -9 or a power
+    cut loses only that much of it: MCAP: rosbags keeps the open chunk in memory (it writes a
+    chunk when it passes 1 MiB, and the summary only on close), so its pending chunk is closed
+    and written then; sqlite3: the split is in WAL mode (as rosbag2's ``resilient`` preset)
+    with ``synchronous=FULL`` and its transaction is committed then. The split left under
+    ``.active/`` is salvaged by `cdpr-bag recover` (cdpr_ros.bags.recover), which refuses a bag
+    still open (the writer holds an flock on ``.active/.lock``); a new BagWriter refuses such a
+    folder and names the command. A closed .db3 is back in rollback-journal mode, like any
+    rosbags split.
 
     A topic added with ``repeat=True`` (a transient-local one, ``--repeat-transient-local``)
     has its last message written again at the start of every later split, stamped at the split
@@ -50,20 +66,27 @@ class BagWriter:
     """
 
     def __init__(self, path: str | Path, *, storage: str = "mcap", compression: str = "none",
-                 max_duration_ns: int = 0, max_size: int = 0,
+                 max_duration_ns: int = 0, max_size: int = 0, flush_period: float = FLUSH_PERIOD,
                  custom_data: dict[str, str] | None = None) -> None:
         if storage not in STORAGES:
             raise BagError(f"storage must be one of {', '.join(STORAGES)}, got {storage!r}")
         if compression not in COMPRESSIONS:
             raise BagError(f"compression must be one of {', '.join(COMPRESSIONS)}, "
                            f"got {compression!r}")
+        if not flush_period > 0:
+            raise BagError(f"flush_period must be > 0 s, got {flush_period!r}")
         self.path = Path(path)
+        if (self.path / ACTIVE_DIR).is_dir():
+            raise BagError(f"{self.path} exists already and holds the unfinished split of a "
+                           f"killed recorder; `cdpr-bag recover {self.path}` salvages it, then "
+                           "record into a new folder")
         if self.path.exists() or self.path.is_symlink():
             raise BagError(f"{self.path} exists already; refusing to overwrite a bag")
         self.storage = storage
         self.compression = compression
         self.max_duration_ns = max(0, int(max_duration_ns))
         self.max_size = max(0, int(max_size))
+        self.flush_period = float(flush_period)
         self.custom_data = dict(custom_data or {})
         self.topics: dict[str, TopicSpec] = {}
         self.lost: dict[str, int] = {}  # topic -> messages the middleware reported lost
@@ -79,8 +102,10 @@ class BagWriter:
         self._split_repeats = 0
         self._repeated: dict[str, bytes | None] = {}  # topic -> its last message
         self._last_stamp: int | None = None
+        self._unflushed_since: float | None = None  # monotonic time of the oldest unflushed
         try:
             self.path.mkdir(parents=True)
+            self._lock: int | None = lock_active(self.path)
         except OSError as exc:
             raise BagError(f"cannot create {self.path}: {oneline(exc)}") from None
         self._open_split()
@@ -106,13 +131,9 @@ class BagWriter:
     def write(self, topic: str, stamp: int, data: bytes) -> Path | None:
         """Store one serialized message; returns the split file it closed, if any."""
         closed = self.split() if self.split_due(stamp) else None
-        assert self._writer is not None
-        try:
-            self._writer.write(self._conns[topic], stamp, data)
-        except KeyError:
-            raise BagError(f"topic {topic} was not added to the bag") from None
-        except Exception as exc:
-            raise BagError(f"cannot write to {self.path}: {oneline(exc)}") from None
+        if topic not in self._conns:
+            raise BagError(f"topic {topic} was not added to the bag")
+        self._put(topic, stamp, data)
         self.message_count += 1
         self._split_count += 1
         self._last_stamp = stamp if self._last_stamp is None else max(self._last_stamp, stamp)
@@ -123,7 +144,34 @@ class BagWriter:
             self._split_first = stamp
         if self.max_size and self._split_bytes >= self.max_size:
             closed = self.split()
+        self.flush_if_due()
         return closed
+
+    def flush_if_due(self) -> bool:
+        """`flush()` if a message has waited ``flush_period`` s; returns whether it did.
+        `write()` calls it; call it every few tenths of a second too, or the last messages
+        before a pause wait for the next one."""
+        if self._unflushed_since is None or \
+                time.monotonic() - self._unflushed_since < self.flush_period:
+            return False
+        self.flush()
+        return True
+
+    def flush(self) -> None:
+        """Put every message written so far into the open split's file, on disk (fsync): the
+        MCAP chunk pending in memory is closed and written, the sqlite3 transaction committed."""
+        storage = self._writer.storage if self._writer is not None else None
+        try:
+            if isinstance(storage, McapWriter):
+                if storage.chunk.msgs:  # a chunk of only schemas waits for its messages
+                    storage.close_chunk()
+                storage.bio.flush()
+                os.fsync(storage.bio.fileno())
+            elif isinstance(storage, Sqlite3Writer):
+                storage.conn.commit()  # WAL, synchronous=FULL: the commit is on disk
+        except Exception as exc:
+            raise BagError(f"cannot flush {self.path}: {oneline(exc)}") from None
+        self._unflushed_since = None
 
     def split_due(self, now_ns: int) -> bool:
         """The open split holds messages and its first one is max_duration old."""
@@ -141,15 +189,20 @@ class BagWriter:
     def _write_repeats(self) -> None:
         """The repeated topics' last messages, at the start of the split just opened. They do
         not start its duration nor keep it from being dropped when nothing else comes."""
-        assert self._writer is not None
         for topic, data in self._repeated.items():
             if data is None or self._last_stamp is None:
                 continue
-            try:
-                self._writer.write(self._conns[topic], self._last_stamp, data)
-            except Exception as exc:
-                raise BagError(f"cannot write to {self.path}: {oneline(exc)}") from None
+            self._put(topic, self._last_stamp, data)
             self._split_repeats += 1
+
+    def _put(self, topic: str, stamp: int, data: bytes) -> None:
+        assert self._writer is not None
+        try:
+            self._writer.write(self._conns[topic], stamp, data)
+        except Exception as exc:
+            raise BagError(f"cannot write to {self.path}: {oneline(exc)}") from None
+        if self._unflushed_since is None:
+            self._unflushed_since = time.monotonic()
 
     def close(self) -> None:
         """Close the open split; an empty trailing split is dropped unless it is the only one."""
@@ -161,7 +214,9 @@ class BagWriter:
             shutil.rmtree(writer.path, ignore_errors=True)
         else:
             self._close_split()
-        self._remove_active_dir()
+        if self._lock is not None:
+            unlock_active(self.path, self._lock)
+            self._lock = None
 
     # ----------------------------------------------------------------------------------------
 
@@ -180,9 +235,19 @@ class BagWriter:
             writer.set_custom_data(key, value)
         try:
             writer.open()
+            if isinstance(writer.storage, Sqlite3Writer):  # commits that survive a crash
+                writer.storage.conn.execute("PRAGMA journal_mode=WAL")
+                writer.storage.conn.execute("PRAGMA synchronous=FULL")
+            elif not all(hasattr(writer.storage, a) for a in ("close_chunk", "chunk", "bio")):
+                writer.abort()  # flush() needs these of rosbags' McapWriter (0.11)
+                raise BagError("this rosbags' MCAP writer cannot close a chunk early; "
+                               "install rosbags 0.11")
+        except BagError:
+            raise
         except Exception as exc:
             raise BagError(f"cannot open split in {self.path}: {oneline(exc)}") from None
         self._writer = writer
+        self._unflushed_since = None
         self._conns = {}
         self._split_first = None
         self._split_count = 0
@@ -204,6 +269,9 @@ class BagWriter:
         writer, self._writer = self._writer, None
         assert writer is not None
         try:
+            if isinstance(writer.storage, Sqlite3Writer):  # closed: a plain rollback-journal db
+                writer.storage.conn.commit()
+                writer.storage.conn.execute("PRAGMA journal_mode=DELETE")
             writer.close()
             split_meta = yaml.safe_load(writer.metapath.read_text(encoding="utf-8"))
             info = split_meta["rosbag2_bagfile_information"]
@@ -246,10 +314,29 @@ class BagWriter:
             meta["custom_data"] = custom
         return meta
 
-    def _remove_active_dir(self) -> None:
-        active = self.path / ACTIVE_DIR
-        if active.is_dir() and not any(active.iterdir()):
-            active.rmdir()
+
+def lock_active(path: Path) -> int:
+    """Create ``<path>/.active/`` and lock it (an flock on its .lock file, held by the returned
+    fd); a BagError if another process holds the lock (a recorder, or a recover)."""
+    active = path / ACTIVE_DIR
+    active.mkdir(exist_ok=True)
+    fd = os.open(active / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        os.close(fd)
+        raise BagError(f"{path} is being written (a recorder or a recover holds "
+                       f"{active / LOCK_FILE}); stop it first") from None
+    return fd
+
+
+def unlock_active(path: Path, fd: int) -> None:
+    """Drop `lock_active`'s lock, and ``.active/`` if nothing else is left in it."""
+    active = path / ACTIVE_DIR
+    (active / LOCK_FILE).unlink(missing_ok=True)
+    os.close(fd)
+    if active.is_dir() and not any(active.iterdir()):
+        active.rmdir()
 
 
 def _fsync(path: Path) -> None:

@@ -3,11 +3,13 @@
 Messages are stored as received on the wire (raw subscriptions), stamped with the node clock
 (so use_sim_time works; what comes before the first /clock is stamped with its time), with each
 type's full definition and the publishers' QoS. Splits close every `max_bag_duration` s /
-`max_bag_size` bytes: each closed split is a complete file listed in <output>/metadata.yaml, so
-a kill -9 loses at most the open split. `snapshot_mode` keeps the last `max_cache_duration` in
-memory and writes it on `~/snapshot`. Messages lost on the way (gaps in each publisher's sequence
-numbers, cdpr_ros.bags.lost) are counted per topic (metadata.yaml's custom_data, `cdpr-bag info`,
-/diagnostics `cdpr/bag_recorder`).
+`max_bag_size` bytes: each closed split is a complete file listed in <output>/metadata.yaml.
+The open split is put on disk every `flush_period` s (an MCAP chunk written, the sqlite3 WAL
+committed, fsynced), so a kill -9 or a power cut loses at most about that much: `cdpr-bag
+recover <output>` salvages the split it left under .active/. `snapshot_mode` keeps the last
+`max_cache_duration` in memory and writes it on `~/snapshot`. Messages lost on the way (gaps in
+each publisher's sequence numbers, cdpr_ros.bags.lost) are counted per topic (metadata.yaml's
+custom_data, `cdpr-bag info`, /diagnostics `cdpr/bag_recorder`).
 """
 
 from __future__ import annotations
@@ -38,6 +40,7 @@ from cdpr_ros.bags import (
     regex_error,
 )
 from cdpr_ros.bags.lost import SequenceGaps
+from cdpr_ros.bags.writer import FLUSH_PERIOD
 from cdpr_ros.ros.contract import adapted_qos
 from cdpr_ros.ros.message_info import with_message_info
 from cdpr_ros.ros.params import Param, ParameterTable, topic_names_error
@@ -45,7 +48,7 @@ from cdpr_ros.ros.runner import run_node
 from cdpr_ros.ros.scheduling import SCHEDULING
 
 SUBSCRIPTION_DEPTH = 1000  # keep-last depth of the recording subscriptions
-SPLIT_CHECK_PERIOD = 0.1  # s: how often an idle split is checked against max_bag_duration
+SPLIT_CHECK_PERIOD = 0.1  # s: how often an idle split is checked (max_bag_duration, flush)
 
 PARAMETERS = ParameterTable(
     Param("output", "", "bag folder to create (refused if it exists); default "
@@ -67,9 +70,13 @@ PARAMETERS = ParameterTable(
     Param("paused", False, "drop incoming messages while true (start paused, or pause/resume "
           "at run time)"),
     Param("max_bag_duration", 10.0, "close the split when its first message is this old (0: no "
-          "time splits); a kill -9 loses at most this much", unit="s", low=0.0, high=86400.0),
+          "time splits)", unit="s", low=0.0, high=86400.0),
     Param("max_bag_size", 0, "message data per split (0: no size splits)", unit="bytes",
           low=0, high=2**62),
+    Param("flush_period", FLUSH_PERIOD, "put the open split on disk (MCAP chunk written, sqlite3 "
+          "committed, fsync) when a message has waited this long: a kill -9 or power cut loses "
+          "at most this much (+0.1 s) of it, salvaged by cdpr-bag recover", unit="s", low=0.01,
+          high=60.0, read_only=True),
     Param("exclude", "", "do not record topics whose full name matches this regex "
           "(re.fullmatch; wins over topics, regex and all)", read_only=True),
     Param("repeat_transient_local", False, "write the last message of each transient-local "
@@ -126,6 +133,7 @@ class BagRecorder(Node):
             output, storage=values["storage"], compression=values["compression"],
             max_duration_ns=0 if self._snapshot else int(values["max_bag_duration"] * 1e9),
             max_size=0 if self._snapshot else values["max_bag_size"],
+            flush_period=values["flush_period"],
             custom_data={"recorder": "cdpr_ros bag_recorder"})
         # use_sim_time: what arrives before the first /clock has no time to be stamped with;
         # it waits here and is stamped with the first clock time (not 0)
@@ -253,6 +261,7 @@ class BagRecorder(Node):
             self._flush_before_clock(now)
         if writer.split_due(now):
             self.get_logger().info(f"closed split {writer.split().name}")
+        writer.flush_if_due()
 
     def _publish_diagnostics(self) -> None:
         writer = self._writer
