@@ -134,16 +134,18 @@ def call_trigger(node, name: str) -> Trigger.Response:
 
 
 class Sink:
-    """Raw subscriptions that keep (receive time, bytes) per topic. The receive time is the
-    middleware's reception stamp of this subscriber (so this test's Python executor latency,
-    which is no part of the player, does not count)."""
+    """Raw subscriptions that keep (sent time, bytes) per topic. The sent time is the
+    middleware's source timestamp, taken in the player as it publishes: the player's timing,
+    apart from how late this test process (normal scheduler, beside a CPU hog in one CI run)
+    takes the sample off the wire, which is no part of the player. Its reception stamp, taken
+    by this process's receive thread, once put a p99 of 2.7 ms on a player that kept time."""
 
     def __init__(self, node, topics: dict[str, type], qos: QoSProfile = DEEP) -> None:
         self.node = node
         self.got: dict[str, list[tuple[int, bytes]]] = {t: [] for t in topics}
         self.subs = [node.create_subscription(
             cls, topic, lambda raw, info, t=topic: self.got[t].append(
-                (info["received_timestamp"], raw)), qos, raw=True)
+                (info["source_timestamp"], raw)), qos, raw=True)
             for topic, cls in topics.items()]
 
     def count(self) -> int:
@@ -163,8 +165,8 @@ def padded(raw: bytes) -> bytes:
 
 
 def timing_p99(sink: Sink, expected: dict[str, list[tuple[int, bytes]]], rate: float) -> float:
-    """p99 over all messages of |receive time - bag time / rate - their median offset| (ns):
-    how far each message is from the bag's schedule, whatever the constant latency."""
+    """p99 over all messages of |sent time - bag time / rate - their median offset| (ns):
+    how far each message is from the bag's schedule, whatever the constant offset."""
     offsets = np.array([r[0] - e[0] / rate for t in expected
                         for r, e in zip(sink.got[t], expected[t], strict=True)])
     return float(np.percentile(np.abs(offsets - np.median(offsets)), 99))
@@ -796,13 +798,9 @@ def play_and_compare(ros, env, bag_path: Path, settings: dict[str, Any],
 
 def timed_play(ros, env, bag_path: Path, settings: dict[str, Any],
                timing: bool) -> tuple[str, Sink, dict]:
-    """play_and_compare, asserting timing p99 <= 2 ms. A miss is measured once more: on this
-    shared machine (2 cores, an RL training and other test runs beside) a stall of the whole
-    machine can still hit a run; a player that is off fails both."""
+    """play_and_compare, asserting timing p99 <= 2 ms (the player's, by the source
+    timestamps: :class:`Sink`)."""
     log, sink, expected, p99 = play_and_compare(ros, env, bag_path, settings, timing)
-    if p99 > TIMING_P99_NS:
-        print(f"{bag_path.name}: timing p99 {p99 / 1e6:.2f} ms; replaying once more")
-        log, sink, expected, p99 = play_and_compare(ros, env, bag_path, settings, timing)
     print(f"{bag_path.name}: timing p99 {p99 / 1e6:.3f} ms")
     assert p99 <= TIMING_P99_NS, f"timing p99 {p99 / 1e6:.2f} ms"
     return log, sink, expected

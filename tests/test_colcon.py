@@ -138,6 +138,10 @@ NODE_ARGS = {  # executable -> extra --ros-args; the rest is each node's default
 }
 CLIS = ['cdpr-eval', 'cdpr-train', 'cdpr-bag']
 COME_UP_S = 120.0  # all of them at once on a loaded 2-core machine; typically 10-20 s
+# A request sent before the server has matched this client's reply reader is answered into the
+# void ("failed to send response (timeout)" in the node's log; seen in a full run for
+# command_arbiter, which then never answered): the request is sent again after this long.
+RESEND_S = 5.0
 
 
 @dataclass
@@ -147,6 +151,8 @@ class NodeRun:
     imports: Path
     parameters: list[str] | None = None
     returncode: int | None = None
+    requests: int = 0  # list_parameters requests sent
+    service_seen: bool = False  # its list_parameters service was there at some point
 
 
 def _stop(proc: subprocess.Popen, timeout: float = 15.0) -> int | None:
@@ -206,15 +212,21 @@ def installed_nodes(colcon_ws, _ros_isolation, tmp_path_factory):
                                  qos_profile_sensor_data)  # matches reliable and best effort
         clients = {exe: node.create_client(ListParameters, f'/{exe}/list_parameters')
                    for exe in runs}
-        futures: dict[str, object] = {}
+        futures: dict[str, list] = {exe: [] for exe in runs}
+        sent_at: dict[str, float] = {}
         deadline = time.monotonic() + COME_UP_S
         while time.monotonic() < deadline:
+            now = time.monotonic()
             for exe, client in clients.items():
-                if exe not in futures and client.service_is_ready():
-                    futures[exe] = client.call_async(ListParameters.Request())
-            for exe, future in futures.items():
-                if future.done() and runs[exe].parameters is None:
-                    runs[exe].parameters = list(future.result().result.names)
+                run = runs[exe]
+                if run.parameters is None and client.service_is_ready():
+                    run.service_seen = True
+                    if now - sent_at.get(exe, -RESEND_S) >= RESEND_S:
+                        futures[exe].append(client.call_async(ListParameters.Request()))
+                        sent_at[exe], run.requests = now, run.requests + 1
+                for future in futures[exe]:
+                    if future.done() and run.parameters is None:
+                        run.parameters = list(future.result().result.names)
             pending = [r for r in runs.values() if r.parameters is None and r.proc.poll() is None]
             if not pending and states:
                 break
@@ -238,8 +250,9 @@ def test_installed_node_runs_from_install_alone(installed_nodes, colcon_ws, exe)
     run = runs[exe]
     output = run.output.read_text(errors='replace')[-4000:]
     assert run.parameters is not None, (
-        f'{exe} never answered list_parameters (exit code {run.returncode}; None: still '
-        f'running after {COME_UP_S} s):\n{output}')
+        f'{exe} never answered list_parameters: {run.requests} request(s) sent '
+        f'{RESEND_S:g} s apart, its service {"seen" if run.service_seen else "never seen"} '
+        f'(exit code {run.returncode}; None: still running after {COME_UP_S} s):\n{output}')
     missing = declared_parameters(exe) - set(run.parameters)
     assert not missing, f'{exe} lists {sorted(run.parameters)}; missing {sorted(missing)}'
     assert run.returncode == 0, f'{exe} exit code {run.returncode} on SIGINT:\n{output}'

@@ -28,7 +28,12 @@ pytestmark = pytest.mark.ros
 DEEP = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE)
 START = [0.5, 0.0, 1.0]  # where the default circle starts
 MAX_AGE = 0.5
-# Scheduling and DDS delivery on a loaded 2-core machine, on top of the rule's own bound.
+# The arbiter's own scheduling on a loaded 2-core machine (its check timer late, the dead
+# controller's last command still in flight at the kill), on top of the rule's own bound. The
+# failover is timed by the arbiter's clock: the source timestamp of the first command it
+# forwarded from the fallback, against the kill; how late this observer took it is printed,
+# not asserted (a full CI run once took 1.06 s to hand this process a command that the arbiter
+# had sent in time: issue #22).
 SLACK = 0.35
 
 
@@ -45,6 +50,19 @@ def kill(graph, node: NodeProcess) -> None:
     node.proc.kill()
     node.proc.wait()
     graph.nodes.remove(node)
+
+
+class Received:
+    """A live view of a ``collect_sent`` list as (receive time, msg), as ``collect`` gives."""
+
+    def __init__(self, sent: list) -> None:
+        self.sent = sent
+
+    def __iter__(self):
+        return iter([(t, m) for t, m, _ in list(self.sent)])
+
+    def __len__(self) -> int:
+        return len(self.sent)
 
 
 def arbiter_status(diags: list, after: float = 0.0) -> list[tuple[float, DiagnosticStatus]]:
@@ -79,8 +97,10 @@ def tracking_error(states: list, setpoints: list, t0: float, t1: float) -> float
 
 
 def test_failover_to_the_fallback_then_to_nothing(graph, client):
-    commands = client.collect(CableForces, "cdpr/cable_forces", DEEP)
-    diags = client.collect(DiagnosticArray, "/diagnostics", DEEP)
+    sent = client.collect_sent(CableForces, "cdpr/cable_forces", DEEP)
+    commands = Received(sent)
+    diags_sent = client.collect_sent(DiagnosticArray, "/diagnostics", DEEP)
+    diags = Received(diags_sent)
     active = client.collect(String, "cdpr/active_controller", SETPOINT_QOS)
     states = client.collect(EndEffectorState, "cdpr/state", DEEP)
     setpoints = client.collect(TrajectorySetpoint, "cdpr/setpoint", DEEP)
@@ -123,12 +143,14 @@ def test_failover_to_the_fallback_then_to_nothing(graph, client):
 
     # 2. kill -9 the active controller: pid_b takes over.
     error_before = tracking_error(states, setpoints, time.monotonic() - 2.0, time.monotonic())
-    t_kill = time.monotonic()
+    t_kill, t_kill_ns = time.monotonic(), time.time_ns()
     kill(graph, procs["pid"])
     t_fail, _ = first(commands, lambda t, m: t > t_kill and m.controller == "pid_b",
                       "pid_b's commands forwarded", 5.0, graph)
-    delay = t_fail - t_kill
-    print(f"failover to pid_b {delay:.3f} s after the kill (max_command_age {MAX_AGE} s)")
+    sent_ns = next(ns for t, m, ns in list(sent) if t > t_kill and m.controller == "pid_b")
+    delay = (sent_ns - t_kill_ns) * 1e-9
+    print(f"failover to pid_b {delay:.3f} s after the kill by the arbiter's clock, taken here "
+          f"{t_fail - t_kill:.3f} s after it (max_command_age {MAX_AGE} s)")
     assert delay <= MAX_AGE + check_period(MAX_AGE) + SLACK, delay
     assert client.get_parameters("command_arbiter", ["active_controller"]) == ["pid_b"]
     wait_until(lambda: list(active)[-1][1].data == "pid_b", 2.0, "cdpr/active_controller",
@@ -144,14 +166,17 @@ def test_failover_to_the_fallback_then_to_nothing(graph, client):
     assert "failover:" in arb.log()
 
     # 3. kill -9 the fallback too: nothing is forwarded, the arbiter says ERROR.
-    t_kill2 = time.monotonic()
+    t_kill2, t_kill2_ns = time.monotonic(), time.time_ns()
     kill(graph, procs["pid_b"])
     diags_now = lambda: arbiter_status(diags, t_kill2)  # noqa: E731
     wait_until(lambda: any(s.level == DiagnosticStatus.ERROR for _, s in diags_now()),
-               MAX_AGE + check_period(MAX_AGE) + SLACK + 0.2, "an ERROR from the arbiter", graph)
+               5.0, "an ERROR from the arbiter", graph)
     t_err, error = next((t, s) for t, s in diags_now() if s.level == DiagnosticStatus.ERROR)
-    print(f"arbiter ERROR {t_err - t_kill2:.3f} s after the fallback was killed: "
-          f"{error.message}")
+    err_ns = next(ns for t, msg, ns in list(diags_sent) if t == t_err and any(
+        s is error for s in msg.status))
+    print(f"arbiter ERROR {(err_ns - t_kill2_ns) * 1e-9:.3f} s after the fallback was killed "
+          f"by its clock, taken here {t_err - t_kill2:.3f} s after: {error.message}")
+    assert (err_ns - t_kill2_ns) * 1e-9 <= MAX_AGE + check_period(MAX_AGE) + SLACK
     assert error.message.startswith("nothing forwarded: 'pid_b' silent for") and \
         "no fresh fallback" in error.message
     wait_until(lambda: list(active)[-1][1].data == "", 2.0, "cdpr/active_controller ''", graph)

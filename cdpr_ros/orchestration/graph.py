@@ -150,6 +150,10 @@ class Graph:
         self.stop()
 
 
+RESEND_S = 2.0
+"""An unanswered idempotent request (the parameter services) is sent again this often."""
+
+
 class GraphClient:
     """An rclpy node in a private context for observing and steering a running graph."""
 
@@ -219,6 +223,22 @@ class GraphClient:
             self.node.create_subscription(msg_type, topic, on_msg, qos)
         return bucket
 
+    def collect_sent(self, msg_type: Any, topic: str, qos: Any) -> list[tuple[float, Any, int]]:
+        """Subscribe; returns a list that fills with (monotonic receive time, msg, the time
+        its publisher sent it: the rmw's source timestamp, system clock ns). What a node did
+        when, by its own clock, apart from how late this process took the message."""
+        from cdpr_ros.ros.message_info import with_message_info
+
+        bucket: list[tuple[float, Any, int]] = []
+
+        def on_msg(msg: Any, info: Any) -> None:
+            with self.lock:
+                bucket.append((time.monotonic(), msg, int(info["source_timestamp"])))
+
+        with self.lock:
+            self.node.create_subscription(msg_type, topic, with_message_info(on_msg), qos)
+        return bucket
+
     def publisher(self, msg_type: Any, topic: str, qos: Any) -> Any:
         with self.lock:
             return self.node.create_publisher(msg_type, topic, qos)
@@ -232,7 +252,7 @@ class GraphClient:
         client = self._client(SetParameters, f"{node}/set_parameters", timeout)
         request = SetParameters.Request(
             parameters=[Parameter(k, value=v).to_parameter_msg() for k, v in values.items()])
-        result = self._call(client, request, timeout)
+        result = self._call(client, request, timeout, resend=True)
         return [(r.successful, r.reason) for r in result.results]
 
     def get_parameters(self, node: str, names: Iterable[str], timeout: float = 10.0) -> list:
@@ -240,7 +260,8 @@ class GraphClient:
         from rclpy.parameter import parameter_value_to_python
 
         client = self._client(GetParameters, f"{node}/get_parameters", timeout)
-        result = self._call(client, GetParameters.Request(names=list(names)), timeout)
+        result = self._call(client, GetParameters.Request(names=list(names)), timeout,
+                            resend=True)
         return [parameter_value_to_python(v) for v in result.values]
 
     def list_parameters(self, node: str, timeout: float = 10.0) -> list[str]:
@@ -248,7 +269,7 @@ class GraphClient:
         from rcl_interfaces.srv import ListParameters
 
         client = self._client(ListParameters, f"{node}/list_parameters", timeout)
-        result = self._call(client, ListParameters.Request(), timeout)
+        result = self._call(client, ListParameters.Request(), timeout, resend=True)
         return list(result.result.names)
 
     def trigger(self, service: str, timeout: float = 10.0) -> tuple[bool, str]:
@@ -279,14 +300,32 @@ class GraphClient:
             raise TimeoutError(f"service {name} not available within {timeout} s")
         return client
 
-    def _call(self, client: Any, request: Any, timeout: float) -> Any:
-        future = client.call_async(request)
-        end = time.monotonic() + timeout
-        while not future.done():
-            if time.monotonic() > end:
-                raise TimeoutError(f"no answer from {client.srv_name} within {timeout} s")
+    def _call(self, client: Any, request: Any, timeout: float, resend: bool = False) -> Any:
+        """The answer to ``request`` within ``timeout`` s. ``resend`` (idempotent requests
+        only: the parameter services): sent again every RESEND_S while unanswered, since a
+        server that has not matched this client's reply reader yet answers into the void
+        (rmw_fastrtps logs "failed to send response (timeout)" and the request is gone). On a
+        timeout the error says what the graph shows of the server."""
+        start = time.monotonic()
+        futures = [client.call_async(request)]
+        while not any(f.done() for f in futures):
+            now = time.monotonic()
+            if now - start > timeout:
+                raise TimeoutError(f"no answer from {client.srv_name} within {timeout} s "
+                                   f"({len(futures)} request(s) sent): "
+                                   f"{self._server_state(client)}")
+            if resend and now - start >= len(futures) * RESEND_S:
+                futures.append(client.call_async(request))
             time.sleep(0.005)
-        return future.result()
+        return next(f for f in futures if f.done()).result()
+
+    def _server_state(self, client: Any) -> str:
+        """What the graph shows of ``client``'s server: the service, its node."""
+        node = client.srv_name.rsplit("/", 1)[0].lstrip("/")
+        with self.lock:
+            names = {n.lstrip("/") for n in self.node.get_fully_qualified_node_names()}
+        return (f"the service is {'still' if client.service_is_ready() else 'no longer'} "
+                f"listed, node /{node} {'is' if node in names else 'is not'} in the graph")
 
     def close(self) -> None:
         self._stop = True
