@@ -83,7 +83,7 @@ lint: $(STAMP_DEPS)
 	$(VENV)/bin/mypy
 
 pytest: setup
-	$(VPY) -m pytest tests -q
+	$(VPY) -m pytest tests -q --durations=15
 
 test: setup
 	$(MAKE) --no-print-directory lint

@@ -12,20 +12,19 @@ and the soak section of ``results/reliability.md``; the exit status is 1 if a ta
 
 How each figure is counted:
 
-- **lost commands** = sent - applied - rejected (a rejected command arrived), between two
-  quiet moments just before and just after the window. At each the controller's
-  ``control_rate`` is set to 0.5 Hz (after at most the one command it was armed for, it sends
-  nothing for 2 s; the sim's watchdog holds) and the sim's cumulative counters
-  (``commands``: accepted by its checks, ``rejected_<reason>``) are taken from its first report
-  0.3 s later, so nothing is in flight; then the rate goes back to 500 Hz. *Applied* and
-  *rejected* are the counters' differences; *sent* is the difference of the controller's own
-  cumulative ``cycles`` (its diagnostics, taken in the same quiet moments: a command is
-  published every cycle). (Counting what the recorder received between the quiet moments
-  instead undercounted by a third once, under CI load: the recorder's receive times lag.) The
-  recorder is made to subscribe before the controller and the sim
-  start (placeholder publishers), and it is checked to be complete: at the end the sim is
-  stopped, the controller goes idle, and its own cumulative ``cycles`` (its diagnostics) must
-  equal the commands in the bag.
+- **lost commands**: the sim's own count of commands that never arrived, from the gaps in the
+  controller's publication sequence numbers (``commands_missing`` of its diagnostics,
+  :mod:`cdpr_ros.safety.command_sequence`), and of commands that arrived twice
+  (``commands_duplicated``), over the window: the differences of two of the sim's reports, each
+  one process's counts at one moment. Every command received in the window must have been
+  counted (one publisher: ``commands_uncounted`` unchanged), so *sent* (by the numbers) =
+  received - duplicates + lost holds by construction; received = applied + rejected. (This
+  replaced sent - applied - rejected from the controller's and the sim's counters taken at two
+  "quiet moments": two processes' snapshots, which once counted -27.) The recorder is made to
+  subscribe before the controller and the sim start (placeholder publishers), and it is checked
+  to be complete: at the end the sim is stopped, the controller goes idle, and its own
+  cumulative ``cycles`` (its diagnostics) must equal the commands in the bag, none of which the
+  recorder counted lost.
 - **rates**: messages in the bag whose header stamps (the sim's clock) fall in the measured
   window, over the window, against the nominal 500 Hz. A state the recorder missed counts as
   not published, so this is a lower bound on what the sim published.
@@ -63,10 +62,7 @@ RESULTS = ROOT / "results" / "soak.json"
 REPORT = ROOT / "results" / "reliability.md"
 RATE_HZ = 500.0
 WARMUP_S = 10.0
-SETTLE_S = 2.0  # after the quiet moment before the window
-QUIET_RATE_HZ = 0.5  # the controller's rate at a quiet moment (its lowest)
-QUIET_AFTER_S = 0.3  # a quiet moment's count: the sim's first report this long after it
-QUIET_GRACE_S = 0.1  # the armed command goes out within this of the quiet moment
+COUNTED_WAIT_S = 5.0  # the sim counts commands again once it is told one publisher is left
 CIRCLE_PERIOD_S = 10.0  # one circle; it is restarted as soon as it ends (2 s ramps)
 TOPICS = ["/cdpr/state", "/cdpr/cable_forces", "/cdpr/setpoint"]
 SAMPLE_EVERY_S = 5.0  # RSS / liveness samples during the run
@@ -185,43 +181,6 @@ def tracking(states: list[Any], setpoints: list[Any], t0: int, t1: int) -> dict[
 
 
 # ------------------------------------------------------------------------ the run
-def quiet_count(client: Any, diags: list[tuple[float, Any]]
-                ) -> tuple[dict[str, str], tuple[int, int]]:
-    """A quiet moment: the controller's ``control_rate`` set to QUIET_RATE_HZ (its next tick
-    is 1 / QUIET_RATE_HZ away; at most the one command it was armed for goes out), the sim's
-    counters taken from its first report QUIET_AFTER_S later (its watchdog holds meanwhile),
-    the rate set back. Returns (those counters, the quiet interval's wall times in ns): what
-    the controller had sent by then is what the recorder had received by its middle, and the
-    recorder must have received nothing in it but the armed command (QUIET_GRACE_S)."""
-    from cdpr_ros.orchestration.graph import wait_until
-
-    def set_rate(rate: float) -> None:
-        # its parameter service waits behind a 500 Hz loop on 2 cores: 10 s was once too few
-        result = client.set_parameters("pid_controller", {"control_rate": rate}, timeout=30.0)
-        if result != [(True, "")]:
-            raise RuntimeError(f"pid_controller refused control_rate {rate}: {result}")
-
-    set_rate(QUIET_RATE_HZ)
-    quiet, quiet_ns = time.monotonic(), time.time_ns()
-
-    def reported(name: str) -> bool:
-        status = latest_status(diags, name)
-        return status is not None and status[0] > quiet + QUIET_AFTER_S
-
-    try:
-        wait_until(lambda: reported(SIM) and reported(PID), 0.8 / QUIET_RATE_HZ,
-                   "the sim's and the controller's reports while it is quiet", poll=0.02)
-        status, controller = latest_status(diags, SIM), latest_status(diags, PID)
-        assert status is not None and controller is not None
-        read_ns = time.time_ns()
-    finally:
-        set_rate(RATE_HZ)
-    if read_ns - quiet_ns > 0.9e9 / QUIET_RATE_HZ:
-        raise RuntimeError("the quiet moment outlasted the controller's quiet period")
-    return dict(status[1], controller_cycles=controller[1].get("cycles", "0")), (quiet_ns,
-                                                                                 read_ns)
-
-
 def controller_total(graph: Any, nodes: dict[str, Any], diags: list[tuple[float, Any]]
                      ) -> tuple[int | None, dict[str, int | None]]:
     """Stop the sim: the controller, without states, computes nothing more; its cumulative
@@ -263,6 +222,7 @@ def run_soak(duration: float, *, env: dict[str, str] | None = None,
     from diagnostic_msgs.msg import DiagnosticArray  # type: ignore[import-untyped]
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
+    from cdpr_ros.bags.info import summarize
     from cdpr_ros.orchestration.graph import Graph, GraphClient, NodeProcess, wait_until
     from cdpr_ros.ros.contract import COMMAND_QOS, SETPOINT_QOS, STATE_QOS
 
@@ -312,8 +272,10 @@ def run_soak(duration: float, *, env: dict[str, str] | None = None,
             next_restart = time.monotonic() + restart_every
             log(f"warm-up {warmup:g} s")
             time.sleep(warmup)
-            quiet_before, quiet1 = quiet_count(client, diags)
-            time.sleep(SETTLE_S)  # out of the hold again, tracking
+            counting = time.monotonic()
+            wait_until(lambda: (s := latest_status(diags, SIM)) is not None and s[0] > counting
+                       and counter(s[1], "command_publishers") == 1, COUNTED_WAIT_S,
+                       "the sim hearing one command publisher", graph, poll=0.05)
 
             pids = {name: node.proc.pid for name, node in nodes.items()
                     if node.proc is not None}
@@ -344,12 +306,15 @@ def run_soak(duration: float, *, env: dict[str, str] | None = None,
             own1 = cpu_seconds(os.getpid())
             busy1, total1 = machine_ticks()
             load_end = os.getloadavg()
+            ended = time.monotonic()
+            wait_until(lambda: (s := latest_status(diags, SIM)) is not None and s[0] > ended,
+                       5.0, "the sim's report after the window", graph, poll=0.05)
             sim_end = latest_status(diags, SIM)
             pid_end = latest_status(diags, PID)
-            quiet_after, quiet2 = quiet_count(client, diags)
             sent_by_controller, codes = controller_total(graph, nodes, diags)
         log("reading the bag ...")
         bag, received = read_bag(bag_path)
+        recorder_lost_by_topic = summarize(bag_path).lost
     finally:
         if own_dir:
             shutil.rmtree(work, ignore_errors=True)
@@ -359,15 +324,18 @@ def run_soak(duration: float, *, env: dict[str, str] | None = None,
     states = bag["/cdpr/state"]
     cmd_received = received["/cdpr/cable_forces"]
     recorded = len(cmd_received)
-    split1, split2 = sum(quiet1) // 2, sum(quiet2) // 2
-    sent = counter(quiet_after, "controller_cycles") - counter(quiet_before, "controller_cycles")
-    recorded_in_window = int(np.sum((cmd_received >= split1) & (cmd_received < split2)))
-    not_quiet = int(sum(np.sum((cmd_received > q0 + QUIET_GRACE_S * 1e9) & (cmd_received < q1))
-                        for q0, q1 in (quiet1, quiet2)))
-    applied = counter(quiet_after, "commands") - counter(quiet_before, "commands")
-    rejected = {k[len("rejected_"):]: counter(quiet_after, k) - counter(quiet_before, k)
-                for k in quiet_after if k.startswith("rejected_")}
-    lost = sent - applied - sum(rejected.values())
+    first, last = sim_start[1], sim_end[1]
+
+    def delta(key: str) -> int:
+        return counter(last, key) - counter(first, key)
+
+    applied = delta("commands")
+    rejected = {k[len("rejected_"):]: delta(k) for k in last if k.startswith("rejected_")}
+    arrived = applied + sum(rejected.values())
+    lost, duplicated, uncounted = (delta("commands_missing"), delta("commands_duplicated"),
+                                   delta("commands_uncounted"))
+    counted = delta("commands_counted")
+    recorder_lost = recorder_lost_by_topic.get(TOPICS[1], 0)
     span = end_mono - start_mono
     cpu = {n: (cpu_end[n] - cpu_start[n]) / span for n in cpu_start}
     growth = {n: rss_end[n] / rss_start[n] - 1.0 for n in rss_start}
@@ -388,19 +356,20 @@ def run_soak(duration: float, *, env: dict[str, str] | None = None,
                   "bag_recorder": {"topics": TOPICS},
                   "thread_priority": PRIORITIES if realtime else "none (normal scheduler)"},
         "commands": {
-            "sent": sent, "applied": applied, "lost": lost,
-            "recorded_between_quiet_moments": recorded_in_window,
-            "sent_while_quiet": not_quiet,
+            "sent": arrived - duplicated + lost, "received": arrived, "applied": applied,
+            "lost": lost, "duplicated": duplicated, "uncounted": uncounted,
+            "counted": counted, "window_s": sim_end[0] - sim_start[0],
             "recorded_whole_run": recorded, "sent_whole_run_by_controller": sent_by_controller,
+            "recorder_counted_lost": recorder_lost,
             "rejected": sum(rejected.values()), "rejected_by_reason": rejected,
-            "how": "between two quiet moments (the controller's control_rate at 0.5 Hz "
-                   "for a second, the sim's counters taken once nothing was in flight), just "
-                   "before and just after the window: sent = the difference of the "
-                   "controller's own cycles counts then; applied and rejected = the differences of "
-                   "sim_node's counters; lost = sent - applied - rejected (a rejected one "
-                   "arrived). "
+            "how": "sim_node's own counts between two of its reports around the window: lost = "
+                   "commands that never arrived, by the gaps in the controller's publication "
+                   "sequence numbers; duplicated = arrived twice; uncounted = received while "
+                   "more than one publisher was matched (must be 0: then counted = received); "
+                   "sent = received - duplicated + lost; received = applied + rejected. "
                    "The recorder is complete if it recorded all the controller's own "
-                   "`cycles` of the run (counted once the sim stopped and it went idle)"},
+                   "`cycles` of the run (counted once the sim stopped and it went idle) and "
+                   "counted none lost"},
         "state_stream": state_fig, "command_stream": command_fig,
         "sim_window": dict(
             {k: counter(sim_end[1], k) - counter(sim_start[1], k)
@@ -423,10 +392,11 @@ def run_soak(duration: float, *, env: dict[str, str] | None = None,
         "exit_codes": codes,
     }
     result["targets"] = {
-        "lost_commands_0": {"value": lost, "pass": lost == 0 and not_quiet == 0},
+        "lost_commands_0": {"value": lost, "pass": lost == 0 and duplicated == 0
+                            and uncounted == 0 and counted == arrived},
         "recorder_lost_0": {
             "value": None if sent_by_controller is None else sent_by_controller - recorded,
-            "pass": sent_by_controller == recorded},
+            "pass": sent_by_controller == recorded and recorder_lost == 0},
         "state_rate_99.5%": {"value": state_fig["fraction"],
                              "pass": state_fig["fraction"] >= TARGETS["rate_fraction"]},
         "command_rate_99.5%": {"value": command_fig["fraction"],
@@ -450,7 +420,8 @@ def summary_lines(r: dict[str, Any]) -> list[str]:
             ", ".join(f"{n} {p}" for n, p in prio.items()) if isinstance(
                 prio := r["graph"].get("thread_priority", "not set"), dict) else str(prio)),
         f"commands over the window: sent {c['sent']}, applied {c['applied']}, lost "
-        f"{c['lost']}, rejected {c['rejected']}"
+        f"{c['lost']}, duplicated {c['duplicated']}, uncounted {c['uncounted']}, rejected "
+        f"{c['rejected']}"
         + "".join(f", {k} {v}" for k, v in c["rejected_by_reason"].items() if v)
         + "; whole run: "
         f"controller sent {c['sent_whole_run_by_controller']}, recorded "

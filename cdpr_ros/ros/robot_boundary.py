@@ -35,6 +35,7 @@ from std_srvs.srv import Trigger
 from cdpr_ros.model.robot import RobotDescription
 from cdpr_ros.ros.contract import COMMAND_QOS, COMMAND_TOPIC, ESTOP_QOS, ESTOP_TOPIC
 from cdpr_ros.ros.conversions import stamp_to_ns
+from cdpr_ros.ros.message_info import with_message_info
 from cdpr_ros.ros.params import Param, ParameterTable
 from cdpr_ros.safety.acceptance import AcceptanceConfig, CommandAcceptance
 from cdpr_ros.safety.command_period import (
@@ -46,6 +47,7 @@ from cdpr_ros.safety.command_period import (
     WINDOW,
     CommandPeriod,
 )
+from cdpr_ros.safety.command_sequence import CommandSequence
 from cdpr_ros.safety.status import RecentWindow, level_of
 from cdpr_ros.safety.supervisor import SafetySupervisor
 from cdpr_ros.safety.watchdog import Watchdog
@@ -162,8 +164,9 @@ class RobotBoundary:
         self._last_log = -1e9
         self._last_diag = -1e9
         self.diag_pub = node.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.command_sub = node.create_subscription(CableForces, COMMAND_TOPIC,
-                                                    self._on_command, COMMAND_READER_QOS)
+        self.sequence = CommandSequence()  # commands missing / repeated on the way here
+        self.command_sub = node.create_subscription(
+            CableForces, COMMAND_TOPIC, with_message_info(self._on_command), COMMAND_READER_QOS)
         self.estop_sub = node.create_subscription(Bool, ESTOP_TOPIC, self._on_estop_topic,
                                                   ESTOP_QOS)
         self.services = [node.create_service(Trigger, "~/estop", self._on_estop_service),
@@ -228,10 +231,13 @@ class RobotBoundary:
                 f"(watchdog {self.safety.watchdog.timeout} s until then)")
 
     # ----------------------------------------------------------------------- commands
-    def _on_command(self, msg: CableForces) -> None:
+    def _on_command(self, msg: CableForces, info: dict[str, int]) -> None:
         """Cheap for a rejected command: no allocation beyond the checks, throttled logging.
         ``before_command`` runs first: the robot's state loop, if it is due, so a flood of
-        commands queued ahead of its timer cannot starve it."""
+        commands queued ahead of its timer cannot starve it. Every command, valid or not, is
+        counted by its publisher's sequence number (``info``: the rmw message info)."""
+        self.sequence.observe(info["publication_sequence_number"], info["source_timestamp"],
+                              self._command_publishers)
         if self.before_command is not None:
             self.before_command()
         now, stamp = self.node.get_clock().now().nanoseconds, stamp_to_ns(msg.header.stamp)
@@ -331,6 +337,9 @@ class RobotBoundary:
         response.success = True
         return response
 
+    def _command_publishers(self) -> int:
+        return self.node.count_publishers(COMMAND_TOPIC)
+
     # --------------------------------------------------------------------- diagnostics
     def diagnostics_due(self) -> None:
         """1 Hz from the robot's tick: in lockstep a separate 1 s timer beside the 5 ms one fired
@@ -343,7 +352,12 @@ class RobotBoundary:
         cumulative counts, rejections by reason included."""
         mono = self._last_diag = time.monotonic()
         safety = self.safety
-        totals = dict(safety.counts(), **self.extra_counts())
+        publishers = self._command_publishers()
+        self.sequence.publishers(publishers)
+        seq = self.sequence.counts
+        totals = dict(safety.counts(), **self.extra_counts(), commands_counted=seq.counted,
+                      commands_uncounted=seq.uncounted, commands_missing=seq.missing,
+                      commands_duplicated=seq.duplicates, command_restarts=seq.restarts)
         recent = self.window.update(mono, totals)
         level, message = level_of(self.faults_extra + safety.faults(mono), recent)
         age = safety.watchdog.age(mono)
@@ -357,7 +371,7 @@ class RobotBoundary:
             command_timeout_source=self.timeout_source,
             command_period="none" if self.period.period is None else round(self.period.period, 6),
             last_command_age="none" if age is None else f"{age:.3f}",
-            controller=self.last_controller)
+            controller=self.last_controller, command_publishers=publishers)
         values.update({f"recent_{k}": v for k, v in recent.items() if k in
                        ("commands", "rejected", "clipped", "rate_limited", "gaps")})
         values.update(self.extra_values())
