@@ -13,6 +13,7 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
+from cdpr_ros.nodes.controller_node import DIAGNOSTICS_WINDOW
 from cdpr_ros.orchestration.graph import NodeProcess, wait_until
 
 pytestmark = pytest.mark.ros
@@ -51,10 +52,14 @@ def test_pid_reports_its_loop_and_goes_stale_when_the_sim_is_killed(graph, clien
     diags = client.collect(DiagnosticArray, "/diagnostics", DEEP)
     sim = node(graph, "sim_node", marker_rate=0.0)
     pid = node(graph, "pid_controller", control_rate=RATE)
-    # OK once it has run a few cycles (a report right after the first cycle has no rate yet)
+    # OK over a window full of cycles: the achieved rate is (n - 1) / span of the window's n
+    # cycles, and over its first few a timer that keeps its phase after a late first cycle
+    # reads high (22.6 Hz from 6 cycles in a CI run: one short interval in five); over 36 and
+    # more, one such interval is within 3 %
+    full = 0.9 * RATE * DIAGNOSTICS_WINDOW
     ok = first_status(diags, "cdpr/pid_controller",
-                      lambda s: s.level[0] == OK and int(values(s)["recent_cycles"]) >= 3, 30,
-                      "pid_controller diagnostics OK", graph)
+                      lambda s: s.level[0] == OK and int(values(s)["recent_cycles"]) >= full, 30,
+                      "pid_controller diagnostics OK over a full window", graph)
     v = values(ok)
     print(f"OK: {ok.message}; {v}")
     assert abs(float(v["achieved_rate_hz"]) - RATE) <= 0.1 * RATE
