@@ -20,12 +20,10 @@ from typing import Any
 
 import numpy as np
 import pytest
-import rclpy
 import yaml
-from _bag_helpers import embedded_typestore
+from _bag_helpers import embedded_typestore, spun_node
 from cdpr_msgs.msg import EndEffectorState
 from geometry_msgs.msg import Twist
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from rosbags.rosbag2 import Reader
@@ -56,18 +54,8 @@ ROUNDS = 60  # recorded rounds of the three topics, 10 ms apart: 180 messages fo
 @pytest.fixture(scope="module")
 def ros():
     """A node of this process, spun in a background thread."""
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    node = rclpy.create_node("bag_test_peer", context=ctx)
-    executor = SingleThreadedExecutor(context=ctx)
-    executor.add_node(node)
-    thread = threading.Thread(target=executor.spin, daemon=True)
-    thread.start()
-    yield node
-    executor.shutdown(timeout_sec=2.0)
-    node.destroy_node()
-    rclpy.shutdown(context=ctx)
-    thread.join(timeout=2.0)
+    with spun_node("bag_test_peer") as node:
+        yield node
 
 
 @pytest.fixture(scope="module", autouse=True)

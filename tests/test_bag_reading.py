@@ -19,9 +19,8 @@ import threading
 from pathlib import Path
 
 import pytest
-import rclpy
 import yaml
-from rclpy.executors import SingleThreadedExecutor
+from _bag_helpers import spun_node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosbags.rosbag2 import CompressionFormat, CompressionMode, Reader, StoragePlugin, Writer
 from std_msgs.msg import String
@@ -40,18 +39,8 @@ STORAGE = {"sqlite3": (StoragePlugin.SQLITE3, ".db3"), "mcap": (StoragePlugin.MC
 @pytest.fixture(scope="module")
 def ros():
     """A node of this process, spun in a background thread."""
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    node = rclpy.create_node("bag_reading_peer", context=ctx)
-    executor = SingleThreadedExecutor(context=ctx)
-    executor.add_node(node)
-    thread = threading.Thread(target=executor.spin, daemon=True)
-    thread.start()
-    yield node
-    executor.shutdown(timeout_sec=2.0)
-    node.destroy_node()
-    rclpy.shutdown(context=ctx)
-    thread.join(timeout=2.0)
+    with spun_node("bag_reading_peer") as node:
+        yield node
 
 
 def plain_messages() -> list[bytes]:

@@ -32,7 +32,7 @@ from cdpr_ros.bags.errors import BagError, oneline
 from cdpr_ros.bags.metadata import ACTIVE_DIR, STORAGE_SUFFIXES, read_metadata, split_files
 from cdpr_ros.bags.reader import BagReader
 from cdpr_ros.bags.reindex import reindex
-from cdpr_ros.bags.writer import LOCK_FILE, lock_active, unlock_active
+from cdpr_ros.bags.writer import LOCK_FILE, fsync_file, lock_active, unlock_active
 
 RECOVERING = ".recovering"  # suffix of the temp folder a salvaged split is written in
 
@@ -117,7 +117,7 @@ def _salvage(source: Path, dest: Path, *, hashes: dict[tuple[str, str], str],
             copy.abort()
             return Salvaged(source, None, 0, copy.stopped)
         written = copy.close()
-        _fsync(written)
+        fsync_file(written)
         os.replace(written, dest)
     except Exception as exc:
         copy.abort()
@@ -267,11 +267,3 @@ class _Sqlite3Copy(_Copy):
             except Exception as exc:
                 raise BagError(f"cannot read {self.source}: {oneline(exc)}") from None
         return count
-
-
-def _fsync(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)

@@ -277,7 +277,7 @@ class BagWriter:
             info = split_meta["rosbag2_bagfile_information"]
             fname = info["relative_file_paths"][0]
             dest = self.path / fname
-            _fsync(writer.path / fname)
+            fsync_file(writer.path / fname)
             os.replace(writer.path / fname, dest)
             writer.metapath.unlink()
             writer.path.rmdir()
@@ -339,7 +339,8 @@ def unlock_active(path: Path, fd: int) -> None:
         active.rmdir()
 
 
-def _fsync(path: Path) -> None:
+def fsync_file(path: Path) -> None:
+    """Put ``path``'s data on disk (os.fsync), for a split that must survive a power cut."""
     fd = os.open(path, os.O_RDONLY)
     try:
         os.fsync(fd)
