@@ -109,9 +109,11 @@ class SimNode(Node):
 
         self.stepper: LockstepStepper | RealTimeStepper
         lockstep = bool(values["lockstep"])
+        steps: LockstepStepper | None = None
         if lockstep:
-            self.stepper = LockstepStepper(self.plant, _step_ns(values["control_period"]),
-                                           values["lockstep_timeout"], time.monotonic())
+            self.stepper = steps = LockstepStepper(
+                self.plant, _step_ns(values["control_period"]), values["lockstep_timeout"],
+                time.monotonic())
         else:
             self.stepper = RealTimeStepper(
                 self.plant, self.get_clock().now().nanoseconds,
@@ -120,7 +122,7 @@ class SimNode(Node):
         self.boundary = RobotBoundary(
             self, self.robot, values, stepper, self._on_accepted, status_name="cdpr/sim_node",
             lockstep=lockstep,
-            expected_stamp=(lambda: stepper.sim_ns) if lockstep else None,
+            expected_stamp=None if steps is None else (lambda: steps.sim_ns),
             extra_counts=lambda: {"gaps": self.stepper.counts.gaps},
             before_command=None if lockstep else self._tick_if_due)
         self.safety = self.boundary.safety
@@ -129,9 +131,9 @@ class SimNode(Node):
 
         self._marker_timer: Timer | None = None
         self._set_marker_rate(values["marker_rate"])
-        if lockstep:
+        if steps is not None:
             self.clock_pub = self.create_publisher(Clock, "/clock", 10)
-            self._publish_step(self.stepper.sim_ns)
+            self._publish_step(steps.sim_ns)
             self.create_timer(0.005, self._lockstep_tick)
             how = f"lockstep at {values['control_period']} s"
         else:
@@ -264,7 +266,8 @@ class SimNode(Node):
         msg.tensions = self.plant.applied[0].tolist()
         self.state_pub.publish(msg)
 
-    def _on_reset(self, request: Trigger.Request, response: Trigger.Response):
+    def _on_reset(self, request: Trigger.Request,
+                  response: Trigger.Response) -> Trigger.Response:
         """Back to the start at rest; the workspace fault is cleared, a latched e-stop is not."""
         self.stepper.reset(self.initial)
         self.safety.watchdog.disarm()

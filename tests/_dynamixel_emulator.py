@@ -5,7 +5,7 @@ serial port (``dynamixel_sdk.PortHandler`` does, through pyserial) and talks to 
 real packet code. Handled: PING, READ, WRITE, SYNC_READ, SYNC_WRITE, with CRC-16 (IBM, poly
 0x8005, computed here bit by bit, not with the SDK's table) and byte stuffing both ways. Each
 drive has its own control table (X-series addresses, see
-``cdpr_ros.hardware.dynamixel_bus``): EEPROM items are refused while torque is on, Goal
+``cdpr_ros.hardware.dynamixel_table``): EEPROM items are refused while torque is on, Goal
 Current is limited by Current Limit(38), a hardware error sets the status packets' alert bit
 and, for the bits in Shutdown(63), turns torque off. Physics is minimal: with torque on,
 Present Current follows Goal Current in current mode; in current-based position mode Present

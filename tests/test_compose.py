@@ -66,6 +66,15 @@ def test_compose_refuses_bad_node_lists(ros_env):
         assert message in out.stderr and "Traceback" not in out.stderr, (args, out.stderr)
 
 
+def test_compose_help_says_how_and_starts_nothing(ros_env):
+    for args in (["--help"], ["-h"], ["sim_node", "--help"]):
+        out = subprocess.run([str(executable("compose")), *args], env=ros_env,
+                             capture_output=True, text=True, timeout=60)
+        assert out.returncode == 0, (args, out.stderr)
+        assert out.stdout.startswith("usage: compose <node>"), out.stdout
+        assert f"composable nodes: {', '.join(COMPOSABLE)}" in out.stdout
+
+
 def test_node_names_and_every_composable_node_exists():
     assert node_names(["compose", "sim_node", "pid_controller", "--ros-args", "-p", "a:=1"]) \
         == ["sim_node", "pid_controller"]

@@ -188,10 +188,10 @@ def shipped_policies() -> list[str]:
 def test_policy_fast_path_is_bit_for_bit_the_numpy_one(name):
     """Every shipped policy: the kept-buffer network and the plain-float observation and
     action mapping give the very bits of build_observation -> network -> actions_to_tensions."""
-    from cdpr_ros.policy.controller import PolicyController
+    from cdpr_ros.policy.factory import policy_from_file
     from cdpr_ros.rl.task import actions_to_tensions
 
-    controller = PolicyController.from_file(ROBOT, name)
+    controller = policy_from_file(ROBOT, name)
     rng = np.random.default_rng(6)
     for _ in range(300):
         p = positions(rng, 1)[0]

@@ -192,6 +192,10 @@ def test_bridge_serves_the_live_graph_parameters_and_services(graph, client):
         assert fox.get_parameters([name]) == {name: "pid"}
         everything = fox.get_parameters([])
         assert everything[name] == "pid" and "/trajectory_publisher.trajectory" in everything
+        # the bridge's own ROS parameter services stay rclpy's: for a name it lacks, rclpy
+        # answers with the node's get_parameters([]), which the bridge must not override
+        assert client.get_parameters("foxglove_bridge", ["nobody"]) == []
+        assert client.get_parameters("foxglove_bridge", ["port"]) == [0]
         switched_at = time.monotonic()
         assert fox.set_parameters({name: "model_based"}) == {name: "model_based"}
         assert client.get_parameters("command_arbiter", ["active_controller"]) == \

@@ -26,7 +26,7 @@ from cdpr_ros.evaluation.hpo import (
 from cdpr_ros.evaluation.protocols import run_timed
 from cdpr_ros.model.robot import load_robot
 from cdpr_ros.paths import config_dir
-from cdpr_ros.policy.controller import PolicyController
+from cdpr_ros.policy.factory import policy_from_name
 from cdpr_ros.reference.trajectories import make_timed
 from cdpr_ros.rl.algorithms import ALGORITHMS
 from cdpr_ros.rl.schedules import cosine_warmup
@@ -110,7 +110,7 @@ def test_two_workers_share_a_sqlite_study_and_the_best_yaml_trains(tmp_path):
                          cwd=tmp_path, capture_output=True, text=True, timeout=TIMEOUT_S)
     assert out.returncode == 0, out.stderr[-4000:]
     robot = load_robot()
-    controller = PolicyController.from_name(robot, "ppo_track_pair", tmp_path / "pol")
+    controller = policy_from_name(robot, "ppo_track_pair", tmp_path / "pol")
     rms = run_timed(controller, robot, make_timed("circle"), spec.env["dt"], "fine").rms
     # same config and seed: cdpr-train reproduces the best trial's policy and its score
     assert rms == pytest.approx(best.value, rel=1e-6)

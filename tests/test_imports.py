@@ -1,5 +1,6 @@
-"""Import boundaries: the core imports without ROS, and no cdpr_ros modules import each other
-in a cycle. Both read the cdpr_ros that is imported, so they hold for an install too."""
+"""Import boundaries: the core imports without ROS, and no cdpr_ros / sim_node modules import
+each other in a cycle, imports inside functions included. They read the packages that are
+imported, so they hold for an install too."""
 
 from __future__ import annotations
 
@@ -7,11 +8,15 @@ import ast
 import json
 import subprocess
 import sys
+import tomllib
 from pathlib import Path
 
 import cdpr_ros
+import sim_node
 
 PACKAGE = Path(cdpr_ros.__file__).parent
+# The product's packages, whose modules must not import each other in a cycle.
+PACKAGES = (PACKAGE, Path(sim_node.__file__).parent)
 # The packages that talk to ROS or start processes; every other module of cdpr_ros is core.
 ROS_SIDE = ("cdpr_ros.ros", "cdpr_ros.nodes", "cdpr_ros.cli", "cdpr_ros.orchestration",
             "sim_node")
@@ -78,8 +83,8 @@ def test_core_imports_without_ros():
     assert not any(name.startswith(ROS_SIDE) for name in imported)
 
 
-def _module_name(path: Path) -> str:
-    parts = path.relative_to(PACKAGE.parent).with_suffix("").parts
+def _module_name(path: Path, package: Path = PACKAGE) -> str:
+    parts = path.relative_to(package.parent).with_suffix("").parts
     return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
 
 
@@ -103,49 +108,51 @@ def test_core_imports_no_ros_in_functions_either():
     assert found == []
 
 
-def _module_level_imports(tree: ast.Module, name: str,
-                          is_package: bool) -> list[tuple[str, list[str]]]:
-    """What the module imports when it is imported, as (module, names from it) pairs:
-    statements outside functions and classes (``if``/``try`` included, ``if TYPE_CHECKING:``
-    left out), relative ones resolved."""
+def _is_type_checking(test: ast.expr) -> bool:
+    return (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING"
+            or isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING")
+
+
+def _imports(tree: ast.Module, name: str, is_package: bool) -> list[tuple[str, list[str]]]:
+    """Everything the module can import, as (module, names from it) pairs: module level and
+    inside functions and classes alike (an import in a function runs when it is called, and
+    the cycle it closes is as real), ``if TYPE_CHECKING:`` blocks left out, relative imports
+    resolved."""
     found: list[tuple[str, list[str]]] = []
 
-    def visit(body: list[ast.stmt]) -> None:
-        for node in body:
-            if isinstance(node, ast.Import):
-                found.extend((alias.name, []) for alias in node.names)
-            elif isinstance(node, ast.ImportFrom):
-                base = node.module or ""
-                if node.level:
-                    package = name.split(".") if is_package else name.split(".")[:-1]
-                    package = package[:len(package) - node.level + 1]
-                    base = ".".join(package + ([base] if base else []))
-                found.append((base, [alias.name for alias in node.names]))
-            elif isinstance(node, ast.If):
-                test = node.test
-                if not (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING"
-                        or isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING"):
-                    visit(node.body)
-                visit(node.orelse)
-            elif isinstance(node, ast.Try):
-                for block in (node.body, node.orelse, node.finalbody):
-                    visit(block)
-                for handler in node.handlers:
-                    visit(handler.body)
+    class Visitor(ast.NodeVisitor):
+        def visit_If(self, node: ast.If) -> None:
+            if not _is_type_checking(node.test):
+                for statement in node.body:
+                    self.visit(statement)
+            for statement in node.orelse:
+                self.visit(statement)
 
-    visit(tree.body)
+        def visit_Import(self, node: ast.Import) -> None:
+            found.extend((alias.name, []) for alias in node.names)
+
+        def visit_ImportFrom(self, node: ast.ImportFrom) -> None:
+            base = node.module or ""
+            if node.level:
+                package = name.split(".") if is_package else name.split(".")[:-1]
+                package = package[:len(package) - node.level + 1]
+                base = ".".join(package + ([base] if base else []))
+            found.append((base, [alias.name for alias in node.names]))
+
+    Visitor().visit(tree)
     return found
 
 
-def import_graph(package: Path = PACKAGE) -> dict[str, set[str]]:
-    """cdpr_ros module -> the cdpr_ros modules it imports at module level (``from a import b``
-    counts as ``a.b`` where that is a module, else as ``a``)."""
-    files = {_module_name(path): path for path in sorted(package.rglob("*.py"))}
+def import_graph(packages: tuple[Path, ...] = PACKAGES) -> dict[str, set[str]]:
+    """Module of ``packages`` -> the modules of ``packages`` it imports, anywhere in its code
+    (``from a import b`` counts as ``a.b`` where that is a module, else as ``a``)."""
+    files = {_module_name(path, package): path
+             for package in packages for path in sorted(package.rglob("*.py"))}
     graph: dict[str, set[str]] = {}
     for name, path in files.items():
         targets = set()
-        for module, names in _module_level_imports(ast.parse(path.read_text()), name,
-                                                   path.name == "__init__.py"):
+        for module, names in _imports(ast.parse(path.read_text()), name,
+                                      path.name == "__init__.py"):
             submodules = {f"{module}.{n}" for n in names} & files.keys()
             targets |= submodules
             if len(submodules) < len(names) or not names:
@@ -182,20 +189,44 @@ def test_find_cycle_finds_one_and_only_one():
     assert find_cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == ["a", "b", "c", "a"]
 
 
-def test_no_import_cycles_among_cdpr_ros_modules():
+def test_import_graph_sees_imports_inside_functions(tmp_path):
+    """A cycle closed by an import in a method (a factory importing its subclass) is found;
+    one under ``if TYPE_CHECKING:`` is not a cycle at run time and is left out."""
+    package = tmp_path / "pkg"
+    package.mkdir()
+    (package / "__init__.py").write_text("")
+    (package / "base.py").write_text(
+        "class Base:\n"
+        "    @staticmethod\n"
+        "    def create():\n"
+        "        from pkg.sub import Sub\n"
+        "        return Sub()\n")
+    (package / "sub.py").write_text("from pkg.base import Base\n\n\nclass Sub(Base):\n"
+                                    "    pass\n")
+    (package / "typed.py").write_text("from typing import TYPE_CHECKING\n"
+                                      "if TYPE_CHECKING:\n    from pkg.sub import Sub\n")
+    graph = import_graph((package,))
+    assert graph["pkg.base"] == {"pkg.sub"}
+    assert graph["pkg.typed"] == set()
+    assert find_cycle(graph) == ["pkg.base", "pkg.sub", "pkg.base"]
+
+
+def test_no_import_cycles_among_product_modules():
     graph = import_graph()
     assert "cdpr_ros.rl.task" in graph["cdpr_ros.rl.env"]  # the graph sees real imports
     assert "cdpr_ros.model.robot" in graph["cdpr_ros.rl.task"]
+    assert "cdpr_ros.model.simulator" in graph["sim_node.sim_node"]
     cycle = find_cycle(graph)
     assert cycle is None, "import cycle: " + " -> ".join(cycle or [])
 
 
 def layer_graph(graph: dict[str, set[str]]) -> dict[str, set[str]]:
-    """The module graph collapsed to cdpr_ros's subpackages (``cdpr_ros.model``, ...) and its
-    top-level modules (``cdpr_ros.paths``)."""
+    """The module graph collapsed to cdpr_ros's subpackages (``cdpr_ros.model``, ...), its
+    top-level modules (``cdpr_ros.paths``) and the other packages (``sim_node``)."""
 
     def layer(module: str) -> str:
-        return ".".join(module.split(".")[:2])
+        parts = module.split(".")
+        return ".".join(parts[:2]) if parts[0] == "cdpr_ros" else parts[0]
 
     layers: dict[str, set[str]] = {}
     for module, targets in graph.items():
@@ -208,8 +239,25 @@ def test_no_import_cycles_among_layers():
     """The layers stack: model <- reference <- control/rl <- evaluation <- cli, never back."""
     layers = layer_graph(import_graph())
     assert "cdpr_ros.model" in layers["cdpr_ros.rl"]
+    assert "cdpr_ros.model" in layers["sim_node"]
     assert layers["cdpr_ros.estimation"] <= {"cdpr_ros.model"}  # the estimator: model only
-    # the servo bus: model (and safety), the package's data paths, nothing ROS
-    assert layers["cdpr_ros.hardware"] <= {"cdpr_ros.model", "cdpr_ros.safety", "cdpr_ros.paths"}
+    # the servo bus: model (and safety), the package's data paths and the results files'
+    # provenance record (hardware.timing writes one), nothing ROS
+    assert layers["cdpr_ros.hardware"] <= {"cdpr_ros.model", "cdpr_ros.safety", "cdpr_ros.paths",
+                                           "cdpr_ros.provenance"}
     cycle = find_cycle(layers)
     assert cycle is None, "layer cycle: " + " -> ".join(cycle or [])
+
+
+def test_mypy_checks_every_product_module():
+    """``make lint``'s mypy (pyproject.toml ``[tool.mypy] files``) covers every module of
+    cdpr_ros and sim_node, a new one included, and excludes none."""
+    root = Path(__file__).resolve().parents[1]
+    config = tomllib.loads((root / "pyproject.toml").read_text())["tool"]["mypy"]
+    assert "exclude" not in config
+    listed = [root / entry for entry in config["files"]]
+    missing = [str(path.relative_to(root))
+               for package in ("cdpr_ros", "sim_node")
+               for path in sorted((root / package).rglob("*.py"))
+               if not any(path == entry or entry in path.parents for entry in listed)]
+    assert missing == [], f"not type-checked by make lint: {missing}"

@@ -12,7 +12,8 @@ import pytest
 
 from cdpr_ros.model.robot import load_robot
 from cdpr_ros.paths import policies_dir
-from cdpr_ros.policy.controller import PolicyController, config_from_entry, load_policy
+from cdpr_ros.policy.controller import config_from_entry, load_policy
+from cdpr_ros.policy.factory import policy_from_file
 from cdpr_ros.policy.file_format import load_policy_file
 from cdpr_ros.policy.onnx_format import OnnxNetwork, network_to_onnx
 from cdpr_ros.rl.manifest import PolicyError, read_manifest, sha256
@@ -71,8 +72,8 @@ def test_shipped_onnx_files_are_what_export_writes(name):
 def test_a_controller_runs_the_same_on_either_runtime():
     state_setpoint = _state_and_setpoint()
     for name in ("ppo_track", "ppo_residual", "ppo_discrete"):
-        a = PolicyController.from_file(ROBOT, name)
-        b = PolicyController.from_file(ROBOT, name, runtime="onnxruntime")
+        a = policy_from_file(ROBOT, name)
+        b = policy_from_file(ROBOT, name, runtime="onnxruntime")
         np.testing.assert_allclose(b.compute(*state_setpoint, a.config.dt),
                                    a.compute(*state_setpoint, a.config.dt), rtol=0, atol=1e-5)
 

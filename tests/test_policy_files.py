@@ -24,8 +24,9 @@ import pytest
 
 from cdpr_ros.model.robot import load_robot
 from cdpr_ros.paths import policies_dir
-from cdpr_ros.policy.controller import FastPolicy, PolicyController, config_from_entry, load_policy
+from cdpr_ros.policy.controller import FastPolicy, config_from_entry, load_policy
 from cdpr_ros.policy.export import export_policy
+from cdpr_ros.policy.factory import policy_from_file
 from cdpr_ros.policy.file_format import load_policy_file
 from cdpr_ros.rl.manifest import PolicyError, read_manifest
 from cdpr_ros.rl.tasks import make_task
@@ -146,14 +147,14 @@ import numpy as np
 import rclpy
 from rclpy.parameter import Parameter
 from cdpr_ros.control.base import Setpoint, State
-from cdpr_ros.policy.controller import PolicyController
+from cdpr_ros.policy.factory import policy_from_file
 from cdpr_ros.model.robot import load_robot
 from cdpr_ros.nodes.policy_controller import PolicyControllerNode
 robot = load_robot()
 names = json.loads(sys.argv[1])
 for name in names:
     for runtime in ("numpy", "onnxruntime"):
-        c = PolicyController.from_file(robot, name, runtime=runtime)
+        c = policy_from_file(robot, name, runtime=runtime)
         t = c.compute(State(np.array([0.0, 0.0, 1.0]), np.zeros(3)),
                       Setpoint(np.array([0.2, 0.1, 1.1])), c.config.dt)
         assert t.shape == (4,) and np.all((t >= 0) & (t <= 15)), (name, runtime, t)
@@ -256,7 +257,7 @@ def test_changed_file_is_refused_by_sha(tmp_path):
     manifest = export_copy(tmp_path)
     (tmp_path / "trpo.npz").write_bytes((policies_dir() / "ppo.npz").read_bytes())
     with pytest.raises(PolicyError, match="sha256 of .*trpo.npz is .* says"):
-        PolicyController.from_file(ROBOT, str(tmp_path / "trpo.policy.json"), manifest)
+        policy_from_file(ROBOT, str(tmp_path / "trpo.policy.json"), manifest)
 
 
 # ------------------------------------------------------------------------ the node, for real

@@ -14,7 +14,7 @@ from cdpr_ros.control.network import PolicyNetwork
 from cdpr_ros.evaluation.protocols import run_timed
 from cdpr_ros.model.kinematics import sample_feasible
 from cdpr_ros.model.robot import load_robot
-from cdpr_ros.policy.controller import PolicyController
+from cdpr_ros.policy.factory import make_policy_controller
 from cdpr_ros.policy.residual import ResidualPolicyController, gains_table
 from cdpr_ros.reference.trajectories import make_timed
 from cdpr_ros.rl.env import CDPRVecEnv, MultiRateVecEnv
@@ -143,7 +143,7 @@ def test_bad_configurations_say_what_is_wrong():
 def test_create_picks_the_controller_of_the_config():
     table = {"controller": "model_based",
              "gains": {"0.1": {"kp": 70.0, "kd": 13.0, "ki": 0.0}}}
-    made = PolicyController.create(ROBOT, network(RESIDUAL.obs_dim), RESIDUAL, base=table)
+    made = make_policy_controller(ROBOT, network(RESIDUAL.obs_dim), RESIDUAL, base=table)
     assert isinstance(made, ResidualPolicyController)
     assert made.gains == {0.1: ModelBasedGains(kp=70.0, kd=13.0, ki=0.0)}
 

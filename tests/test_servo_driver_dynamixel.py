@@ -12,7 +12,7 @@ import yaml
 from _dynamixel_emulator import SYNC_WRITE, DynamixelEmulator
 from test_servo_driver import START, lifecycle_state, statuses, transition
 
-from cdpr_ros.hardware.dynamixel_bus import (
+from cdpr_ros.hardware.dynamixel_table import (
     ADDR_GOAL_CURRENT,
     ADDR_OPERATING_MODE,
     MODE_CURRENT,

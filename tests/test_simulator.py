@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import asdict
+
 import numpy as np
 import pytest
 
@@ -54,7 +56,7 @@ def test_out_of_range_tensions_are_clipped_and_counted():
     ok = stepper.check(HOLD)
     np.testing.assert_array_equal(ok.tensions, HOLD)
     assert not ok.clipped
-    assert stepper.counts.as_dict() == {"commands": 2, "rejected": 0, "clipped": 1, "gaps": 0}
+    assert asdict(stepper.counts) == {"commands": 2, "rejected": 0, "clipped": 1, "gaps": 0}
 
 
 # ------------------------------------------------------------------------------ real time

@@ -9,7 +9,8 @@ import pytest
 
 from cdpr_ros.model.robot import load_robot
 from cdpr_ros.paths import config_dir
-from cdpr_ros.policy.controller import PolicyController, load_policy
+from cdpr_ros.policy.controller import load_policy
+from cdpr_ros.policy.factory import policy_from_name
 from cdpr_ros.rl.algorithms import ALGORITHMS, algorithm_class
 from cdpr_ros.rl.schedules import cosine_warmup
 from cdpr_ros.rl.training import TrainSpec, train
@@ -43,7 +44,7 @@ def test_tiny_training_saves_registers_and_loads(tmp_path, algo):
     assert (tmp_path / "log" / "monitor_main.monitor.csv").is_file()
     model, loaded = load_policy(f"tiny_{algo}", tmp_path / "policies")
     assert loaded["sha256"] == entry["sha256"]
-    controller = PolicyController.from_name(load_robot(), f"tiny_{algo}", tmp_path / "policies")
+    controller = policy_from_name(load_robot(), f"tiny_{algo}", tmp_path / "policies")
     from cdpr_ros.control.base import Setpoint, State
 
     t = controller.compute(State(np.zeros(3) + [0, 0, 1.0], np.zeros(3)),

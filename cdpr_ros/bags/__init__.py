@@ -8,7 +8,8 @@ PlotJuggler open them, and a reader without our packages can decode them.
 Modules (laid out like ``rosbags.rosbag2``): ``errors``, ``definitions`` (message definitions,
 interface files, generated classes), ``qos``, ``metadata`` (the folder's split files and
 metadata.yaml), ``reader``, ``writer``, ``info``, ``reindex``, ``topics`` (name helpers, topic
-selection, remaps), ``playback`` (clock, window, topic plan).
+selection, remaps), ``playback`` (clock, window, topic plan), ``scheduler`` (the
+player's timing loop).
 """
 
 from cdpr_ros.bags.definitions import (

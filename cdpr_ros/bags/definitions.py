@@ -11,7 +11,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+from rosbags.typesys import Stores, TypesysError, get_types_from_msg, get_typestore
 from rosbags.typesys.base import Nodetype
 
 from cdpr_ros.bags.errors import BagError
@@ -89,7 +89,7 @@ class MessageDefinitions:
             raise BagError(f"no installed .msg definition for {msgtype}")
         try:
             types = get_types_from_msg(path.read_text(encoding="utf-8"), msgtype)
-        except Exception as exc:  # rosbags' parser raises several kinds
+        except TypesysError as exc:  # what rosbags' parser raises on a bad definition
             raise BagError(f"cannot parse {path}: {exc}") from None
         pending.update(types)
         for _, desc in types[msgtype][1]:
@@ -119,7 +119,7 @@ class MessageDefinitions:
             parsed = f"{pkg}/msg/{name}_{half}"  # parsed as a message of its package
             try:
                 types = get_types_from_msg(part, parsed)
-            except Exception as exc:
+            except TypesysError as exc:
                 raise BagError(f"cannot parse {path}: {exc}") from None
             for _, desc in types[parsed][1]:
                 for used in _nested_types(desc):
@@ -168,8 +168,8 @@ def definition_hash(msgtype: str, text: str) -> str:
         store = get_typestore(Stores.EMPTY)
         store.register(get_types_from_msg(text, msgtype))
         return store.hash_rihs01(msgtype)
-    except Exception:  # an unparsable definition: no hash rather than no bag
-        return ""
+    except (TypesysError, KeyError):  # unparsable, or a nested type not in the text: no hash
+        return ""  # rather than no bag
 
 
 def _nested_types(desc: Any) -> list[str]:

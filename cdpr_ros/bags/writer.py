@@ -123,10 +123,10 @@ class BagWriter:
         its last message starts every later split too (class docstring)."""
         if spec.topic in self.topics:
             raise BagError(f"topic {spec.topic} is already recorded")
+        self._add_connection(spec)
         self.topics[spec.topic] = spec
         if repeat:
             self._repeated[spec.topic] = None
-        self._add_connection(spec)
 
     def write(self, topic: str, stamp: int, data: bytes) -> Path | None:
         """Store one serialized message; returns the split file it closed, if any."""
@@ -195,10 +195,16 @@ class BagWriter:
             self._put(topic, self._last_stamp, data)
             self._split_repeats += 1
 
+    def _open_writer(self) -> Writer:
+        """The open split's writer; a BagError once the bag is closed."""
+        if self._writer is None:
+            raise BagError(f"bag {self.path} is closed")
+        return self._writer
+
     def _put(self, topic: str, stamp: int, data: bytes) -> None:
-        assert self._writer is not None
+        writer = self._open_writer()
         try:
-            self._writer.write(self._conns[topic], stamp, data)
+            writer.write(self._conns[topic], stamp, data)
         except Exception as exc:
             raise BagError(f"cannot write to {self.path}: {oneline(exc)}") from None
         if self._unflushed_since is None:
@@ -257,17 +263,16 @@ class BagWriter:
             self._add_connection(spec)
 
     def _add_connection(self, spec: TopicSpec) -> None:
-        assert self._writer is not None
+        writer = self._open_writer()
         try:
-            self._conns[spec.topic] = self._writer.add_connection(
+            self._conns[spec.topic] = writer.add_connection(
                 spec.topic, spec.msgtype, msgdef=spec.msgdef, rihs01=spec.rihs01,
                 offered_qos_profiles=list(spec.qos))
         except Exception as exc:
             raise BagError(f"cannot add {spec.topic} to {self.path}: {oneline(exc)}") from None
 
     def _close_split(self) -> Path:
-        writer, self._writer = self._writer, None
-        assert writer is not None
+        writer, self._writer = self._open_writer(), None
         try:
             if isinstance(writer.storage, Sqlite3Writer):  # closed: a plain rollback-journal db
                 writer.storage.conn.commit()

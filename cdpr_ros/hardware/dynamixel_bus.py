@@ -3,23 +3,8 @@
 Protocol 2.0 on one RS-485 (or TTL) bus. Each control-cycle direction is one bus transaction:
 a GroupSyncWrite of Goal Current (102, 2 bytes) to every drive, and a sync read of the
 contiguous block Present Current (126, 2) + Present Velocity (128, 4) + Present Position
-(132, 4), 10 bytes per drive. Control table (ROBOTIS e-manual, X-series):
-
-==========================  =======  ====  =================================================
-item                        address  size  unit
-==========================  =======  ====  =================================================
-Return Delay Time           9        1     2 us (EEPROM)
-Operating Mode              11       1     0 current, 5 current-based position (EEPROM)
-Current Limit               38       2     2.69 mA
-Torque Enable               64       1     0 / 1
-Hardware Error Status       70       1     bits: 0 voltage, 2 overheating, 3 encoder,
-                                           4 electrical shock, 5 overload
-Goal Current                102      2     2.69 mA, signed
-Goal Position               116      4     1 pulse = 2 pi / 4096 rad, signed (+-256 rev)
-Present Current             126      2     2.69 mA, signed
-Present Velocity            128      4     0.229 rev/min, signed
-Present Position            132      4     2 pi / 4096 rad, signed, multi-turn
-==========================  =======  ====  =================================================
+(132, 4), 10 bytes per drive (the control table: :mod:`cdpr_ros.hardware.dynamixel_table`;
+the bus's settings: :mod:`cdpr_ros.hardware.dynamixel_config`).
 
 Torque -> current by the configured torque constant (N m/A at the output shaft, i.e. at the
 drum), clipped to ``current_limit``. The hold (brake) is current-based position control
@@ -27,232 +12,44 @@ drum), clipped to ``current_limit``. The hold (brake) is current-based position 
 limit: the drums stay where they are against the load. Operating Mode is an EEPROM item, so
 switching needs torque off for the few ms between the two modes and writes the drive's
 EEPROM: holds are events (faults, deactivate), not a per-cycle action.
-
-Present Position is multi-turn in these modes but starts within one turn at power-up, so a
-cable calibration holds across restarts of the software, not of the drives' power.
 """
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
-from pathlib import Path
 
 import dynamixel_sdk as sdk
 import numpy as np
 import serial
-import yaml
 
-from cdpr_ros.hardware.drum import DEFAULT_DRUM_RADIUS, Drum, drums_for
+from cdpr_ros.hardware.drum import drums_for
+from cdpr_ros.hardware.dynamixel_config import DynamixelConfig
+from cdpr_ros.hardware.dynamixel_table import (
+    ADDR_CURRENT_LIMIT,
+    ADDR_GOAL_CURRENT,
+    ADDR_GOAL_POSITION,
+    ADDR_HARDWARE_ERROR_STATUS,
+    ADDR_OPERATING_MODE,
+    ADDR_PRESENT_POSITION,
+    ADDR_RETURN_DELAY_TIME,
+    ADDR_TORQUE_ENABLE,
+    ALERT_BIT,
+    CURRENT_UNIT,
+    GOAL_POSITION_LIMIT,
+    MODE_CURRENT,
+    MODE_CURRENT_BASED_POSITION,
+    POSITION_UNIT,
+    PRESENT_BLOCK,
+    PROTOCOL_VERSION,
+    RETURN_DELAY_UNIT_US,
+    VELOCITY_UNIT,
+    describe_hardware_error,
+    from_le,
+    le_bytes,
+    signed,
+)
 from cdpr_ros.hardware.servo import Fault, ServoBus, ServoBusError, ServoReading
-from cdpr_ros.paths import config_dir
-
-PROTOCOL_VERSION = 2.0
-
-ADDR_RETURN_DELAY_TIME = 9
-ADDR_OPERATING_MODE = 11
-ADDR_CURRENT_LIMIT = 38
-ADDR_TORQUE_ENABLE = 64
-ADDR_HARDWARE_ERROR_STATUS = 70
-ADDR_GOAL_CURRENT = 102
-ADDR_GOAL_POSITION = 116
-ADDR_PRESENT_CURRENT = 126
-ADDR_PRESENT_VELOCITY = 128
-ADDR_PRESENT_POSITION = 132
-PRESENT_BLOCK = (ADDR_PRESENT_CURRENT, 10)  # 126..135: current, velocity, position
-
-MODE_CURRENT = 0
-MODE_CURRENT_BASED_POSITION = 5
-
-CURRENT_UNIT = 2.69e-3  # A per Goal / Present Current count
-VELOCITY_UNIT = 0.229 * 2.0 * math.pi / 60.0  # rad/s per Present Velocity count
-POSITION_UNIT = 2.0 * math.pi / 4096  # rad per Present / Goal Position count
-GOAL_POSITION_LIMIT = 1_048_575  # counts, +-256 rev in current-based position mode
-RETURN_DELAY_UNIT_US = 2
-
-HARDWARE_ERROR_BITS: dict[int, str] = {
-    0: "input voltage error",
-    2: "overheating",
-    3: "motor encoder error",
-    4: "electrical shock or insufficient power",
-    5: "overload",
-}
-ALERT_BIT = 0x80  # in a status packet's error byte: the drive has a hardware error
-
-# Baud rates both the X-series (Baud Rate(8)) and the SDK's PortHandler accept (the SDK has no
-# 4.5 Mbps entry).
-BAUDRATES = (9600, 57600, 115200, 1_000_000, 2_000_000, 3_000_000, 4_000_000)
-
-
-@dataclass(frozen=True)
-class DynamixelModel:
-    """A supported drive: model number (ping), torque constant (N m/A at the output shaft:
-    stall torque / stall current at 12 V, e-manual; a bench calibration is better) and the
-    factory Current Limit(38) in counts."""
-
-    name: str
-    model_number: int
-    torque_constant: float
-    current_limit_counts: int
-
-
-MODELS: dict[str, DynamixelModel] = {m.name: m for m in (
-    DynamixelModel("XM430-W350", 1020, 4.1 / 2.3, 1193),
-    DynamixelModel("XM430-W210", 1030, 3.0 / 2.3, 1193),
-    DynamixelModel("XM540-W270", 1120, 2.409, 2047),
-)}
-
-
-def describe_hardware_error(flags: int) -> str:
-    """Hardware Error Status bits as words, e.g. ``0x20 (overload)``."""
-    names = [name for bit, name in HARDWARE_ERROR_BITS.items() if flags & (1 << bit)]
-    return f"0x{flags:02x} ({', '.join(names) or 'unknown bits'})"
-
-
-def _signed(value: int, bits: int) -> int:
-    return value - (1 << bits) if value & (1 << (bits - 1)) else value
-
-
-def _le_bytes(value: int, size: int) -> list[int]:
-    value &= (1 << (8 * size)) - 1
-    return [(value >> (8 * i)) & 0xFF for i in range(size)]
-
-
-def _from_le(data: Sequence[int]) -> int:
-    return sum(int(b) << (8 * i) for i, b in enumerate(data))
-
-
-@dataclass(frozen=True)
-class DynamixelConfig:
-    """The bus: ``port`` (serial device), ``baudrate`` (bit/s, the drives' Baud Rate(8)),
-    ``ids`` (cable order), ``model`` (a key of :data:`MODELS`), ``torque_constant`` (N m/A;
-    None: the model's), ``current_limit`` (A, the largest |Goal Current| sent),
-    ``hold_current`` (A, the current limit of the hold; None: ``current_limit``), ``drums``
-    (radius and direction per cable), ``return_delay_us`` (Return Delay Time set at open,
-    None: left as it is) and ``latency_timer_ms`` (the USB adapter's latency timer, ms: a
-    reply is waited for 2 x this + 2 ms + its wire time, the SDK's rule; 16 is the SDK's
-    and FTDI's default)."""
-
-    port: str
-    ids: tuple[int, ...]
-    current_limit: float
-    model: str = "XM430-W350"
-    baudrate: int = 1_000_000
-    torque_constant: float | None = None
-    hold_current: float | None = None
-    drums: tuple[Drum, ...] | None = None
-    return_delay_us: int | None = 0
-    latency_timer_ms: float = 16.0
-
-    def __post_init__(self) -> None:
-        if not isinstance(self.port, str) or not self.port:
-            raise ValueError(f"'port' must be a serial device path, got {self.port!r}")
-        ids = tuple(self.ids)
-        if not ids or any(isinstance(i, bool) or not isinstance(i, int) or not 0 <= i <= 252
-                          for i in ids):
-            raise ValueError(f"'ids' must be drive ids in 0..252, got {list(ids)}")
-        if len(set(ids)) != len(ids):
-            raise ValueError(f"'ids' must be distinct, got {list(ids)}")
-        object.__setattr__(self, "ids", ids)
-        if self.model not in MODELS:
-            raise ValueError(f"'model' must be one of {sorted(MODELS)}, got {self.model!r}")
-        if self.baudrate not in BAUDRATES:
-            raise ValueError(f"'baudrate' must be one of {list(BAUDRATES)}, got "
-                             f"{self.baudrate!r}")
-        kt = self.torque_constant
-        if kt is not None and not (isinstance(kt, (int, float)) and math.isfinite(kt) and kt > 0):
-            raise ValueError(f"'torque_constant' must be a positive number (N m/A), got {kt!r}")
-        limit = MODELS[self.model].current_limit_counts * CURRENT_UNIT
-        for name in ("current_limit", "hold_current"):
-            value = getattr(self, name)
-            if value is None and name == "hold_current":
-                continue
-            if isinstance(value, bool) or not isinstance(value, (int, float)) \
-                    or not 0 < value <= limit:
-                raise ValueError(f"'{name}' must be a current in (0, {limit:.3f}] A (the "
-                                 f"{self.model}'s limit), got {value!r}")
-        object.__setattr__(self, "drums", drums_for(len(ids), self.drums))
-        delay = self.return_delay_us
-        if delay is not None and (isinstance(delay, bool) or not isinstance(delay, int)
-                                  or not 0 <= delay <= 508 or delay % RETURN_DELAY_UNIT_US):
-            raise ValueError(f"'return_delay_us' must be an even number of us in 0..508 (or "
-                             f"null), got {delay!r}")
-        latency = self.latency_timer_ms
-        if isinstance(latency, bool) or not isinstance(latency, (int, float)) \
-                or not 0 < latency <= 1000:
-            raise ValueError(f"'latency_timer_ms' must be in (0, 1000] ms, got {latency!r}")
-
-    @property
-    def dxl_model(self) -> DynamixelModel:
-        return MODELS[self.model]
-
-    @property
-    def kt(self) -> float:
-        """Torque constant in use (N m/A)."""
-        return float(self.torque_constant or self.dxl_model.torque_constant)
-
-    @property
-    def hold_limit(self) -> float:
-        return float(self.hold_current if self.hold_current is not None else self.current_limit)
-
-    @classmethod
-    def from_dict(cls, data: object) -> DynamixelConfig:
-        if not isinstance(data, dict):
-            raise ValueError("must be a YAML mapping")
-        known = {"port", "baudrate", "model", "ids", "torque_constant", "current_limit",
-                 "hold_current", "drum_radius", "directions", "return_delay_us",
-                 "latency_timer_ms"}
-        unknown = set(data) - known
-        if unknown:
-            raise ValueError(f"unknown keys {sorted(unknown)} (known: {', '.join(sorted(known))})")
-        missing = [k for k in ("port", "ids", "current_limit") if data.get(k) is None]
-        if missing:
-            raise ValueError(f"missing required field(s) {missing}")
-        ids = data["ids"]
-        if not isinstance(ids, list):
-            raise ValueError(f"'ids' must be a list of drive ids, got {ids!r}")
-        n = len(ids)
-        radius = data.get("drum_radius", DEFAULT_DRUM_RADIUS)
-        radii = radius if isinstance(radius, list) else [radius] * n
-        directions = data.get("directions", [1] * n)
-        if not isinstance(directions, list):
-            raise ValueError(f"'directions' must be a list of +1/-1 per cable, got {directions!r}")
-        if len(radii) != n or len(directions) != n:
-            raise ValueError(f"'drum_radius' and 'directions' need one entry per drive ({n} ids),"
-                             f" got {len(radii)} and {len(directions)}")
-        drums = []
-        for i, (r, d) in enumerate(zip(radii, directions, strict=True)):
-            try:
-                drums.append(Drum(r, d))
-            except ValueError as exc:
-                raise ValueError(f"cable {i + 1} ('drum_radius' / 'directions'): {exc}") from exc
-        kwargs = {k: data[k] for k in ("port", "baudrate", "model", "torque_constant",
-                                       "current_limit", "hold_current", "return_delay_us",
-                                       "latency_timer_ms")
-                  if k in data}
-        return cls(ids=tuple(ids), drums=tuple(drums), **kwargs)
-
-    @classmethod
-    def load(cls, path: str | Path | None = None) -> DynamixelConfig:
-        """Read a bus YAML (None: ``config/servo_bus.yaml``); errors name the file and field."""
-        path = Path(path) if path is not None else config_dir() / "servo_bus.yaml"
-        if not path.is_file():
-            raise FileNotFoundError(f"servo bus config not found: {path}")
-        try:
-            data = yaml.safe_load(path.read_text())
-        except yaml.YAMLError as exc:
-            raise ValueError(f"servo bus config {path} is not valid YAML: {exc}") from exc
-        try:
-            return cls.from_dict(data)
-        except (TypeError, ValueError) as exc:
-            raise ValueError(f"servo bus config {path}: {exc}") from exc
-
-
-def load_config(path: str | Path | None = None) -> DynamixelConfig:
-    """:meth:`DynamixelConfig.load`."""
-    return DynamixelConfig.load(path)
 
 
 class _PortHandler(sdk.PortHandler):
@@ -339,14 +136,14 @@ class DynamixelBus(ServoBus):
     def _write(self, drive_id: int, address: int, size: int, value: int, what: str) -> None:
         assert self._port is not None
         result, error = self._ph.writeTxRx(self._port, drive_id, address, size,
-                                           _le_bytes(value, size))
+                                           le_bytes(value, size))
         self._checked(result, error, drive_id, what)
 
     def _read(self, drive_id: int, address: int, size: int, what: str) -> int:
         assert self._port is not None
         data, result, error = self._ph.readTxRx(self._port, drive_id, address, size)
         self._checked(result, error, drive_id, what)
-        return _from_le(data)
+        return from_le(data)
 
     def _sync_write(self, address: int, size: int, values: Sequence[int], what: str,
                     group: sdk.GroupSyncWrite | None = None) -> None:
@@ -355,10 +152,10 @@ class DynamixelBus(ServoBus):
         if group is None:
             group = sdk.GroupSyncWrite(self._port, self._ph, address, size)
             for drive_id, value in zip(self.ids, values, strict=True):
-                group.addParam(drive_id, _le_bytes(value, size))
+                group.addParam(drive_id, le_bytes(value, size))
         else:
             for drive_id, value in zip(self.ids, values, strict=True):
-                group.changeParam(drive_id, _le_bytes(value, size))
+                group.changeParam(drive_id, le_bytes(value, size))
         result = group.txPacket()
         if result != sdk.COMM_SUCCESS:
             raise self._comm_error(result, None, what)
@@ -391,7 +188,7 @@ class DynamixelBus(ServoBus):
         for drive_id in self.ids:
             group.addParam(drive_id)
         data, _ = self._sync_read(group, size, what)
-        return [_from_le(d) for d in data]
+        return [from_le(d) for d in data]
 
     def _verify(self, address: int, expected: int, what: str, fault: Fault) -> None:
         values = self._sync_read_item(address, 1, f"check {what}")
@@ -446,7 +243,7 @@ class DynamixelBus(ServoBus):
         self._goal_current = sdk.GroupSyncWrite(port, self._ph, ADDR_GOAL_CURRENT, 2)
         self._present = sdk.GroupSyncRead(port, self._ph, *PRESENT_BLOCK)
         for drive_id in self.ids:
-            self._goal_current.addParam(drive_id, _le_bytes(0, 2))
+            self._goal_current.addParam(drive_id, le_bytes(0, 2))
             self._present.addParam(drive_id)
         self.is_open = True
         self.enabled = self.holding = False
@@ -525,8 +322,8 @@ class DynamixelBus(ServoBus):
         data, flagged = self._sync_read(self._present, PRESENT_BLOCK[1],
                                         "sync read present current/velocity/position")
         stamp_ns = time.monotonic_ns()
-        raw = np.array([[_signed(_from_le(d[0:2]), 16), _signed(_from_le(d[2:6]), 32),
-                         _signed(_from_le(d[6:10]), 32)] for d in data], dtype=np.float64)
+        raw = np.array([[signed(from_le(d[0:2]), 16), signed(from_le(d[2:6]), 32),
+                         signed(from_le(d[6:10]), 32)] for d in data], dtype=np.float64)
         currents = raw[:, 0] * CURRENT_UNIT
         faults = []
         for drive_id, error in flagged:
@@ -543,7 +340,7 @@ class DynamixelBus(ServoBus):
         """Current-based position control at the present positions (torque off for the switch)."""
         self._check_open()
         positions = self._sync_read_item(ADDR_PRESENT_POSITION, 4, "read present position")
-        goals = [_signed(p, 32) for p in positions]
+        goals = [signed(p, 32) for p in positions]
         for drive_id, goal in zip(self.ids, goals, strict=True):
             if abs(goal) > GOAL_POSITION_LIMIT:
                 raise ServoBusError(f"drive {drive_id}: present position {goal} is beyond the "

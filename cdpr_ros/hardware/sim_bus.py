@@ -120,11 +120,6 @@ class SimulatedServoBus(ServoBus):
         """The bus clock (ns): the latest time the plant was brought up to."""
         return self._now_ns
 
-    @property
-    def plant_ns(self) -> int:
-        """The plant's time (ns): ``now_ns - read_latency``."""
-        return self._plant_ns
-
     def advance_to(self, t_ns: int) -> None:
         """Bring the simulation up to ``t_ns`` (bus clock, ns): apply the commands that took
         effect by then, in order, and integrate the plant between them. Earlier times are
@@ -211,11 +206,6 @@ class SimulatedServoBus(ServoBus):
     @property
     def true_velocity(self) -> np.ndarray:
         return self._plant.velocity[0].copy()
-
-    @property
-    def true_lengths(self) -> np.ndarray:
-        """Cable lengths (m) at the plant's time."""
-        return cable_lengths(self.robot.anchors, self._plant.position[0])
 
     def reset(self, position: Sequence[float] | np.ndarray) -> None:
         """Put the end effector at rest at ``position`` (m); pending commands are dropped."""

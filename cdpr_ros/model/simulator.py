@@ -19,11 +19,11 @@ releases the brakes.
 from __future__ import annotations
 
 import enum
-from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from cdpr_ros.model.dynamics import Plant
 
@@ -42,9 +42,6 @@ class Counts:
     rejected: int = 0  # wrong length or not finite
     clipped: int = 0  # accepted after clipping to the tension limits
     gaps: int = 0  # control periods without a fresh command
-
-    def as_dict(self) -> dict[str, int]:
-        return asdict(self)
 
 
 class Checked(NamedTuple):
@@ -88,7 +85,7 @@ class _Stepper:
         self.plant.velocity[:] = 0.0
         self.braked = True
 
-    def check(self, tensions: Sequence[float]) -> Checked:
+    def check(self, tensions: ArrayLike) -> Checked:
         """Reject a command of the wrong length or with a non-finite value; clip the rest."""
         arr = np.asarray(tensions, dtype=np.float64)
         if arr.shape != (self.plant.robot.n_cables,) or not np.all(np.isfinite(arr)):

@@ -1,10 +1,11 @@
 """bag_player: replay a rosbag2 bag (folder, .mcap or .db3) with the original timing.
 
 The stored bytes are published as they are (raw publish), one scheduler thread sleeping on the
-monotonic clock until each message is due. Topics whose type has no generated Python class here
-are skipped with one warning that lists them; a bag none of whose topics can play is an error
-(``allow_nothing_to_play`` plays it anyway). `topics:=[/cdpr/setpoint]` drives a live graph
-from recorded setpoints. The last line says per topic what was published and acknowledged.
+monotonic clock until each message is due (:mod:`cdpr_ros.bags.scheduler`). Topics whose type
+has no generated Python class here are skipped with one warning that lists them; a bag none of
+whose topics can play is an error (``allow_nothing_to_play`` plays it anyway).
+`topics:=[/cdpr/setpoint]` drives a live graph from recorded setpoints. The last line says per
+topic what was published and acknowledged.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import os
 import sys
 import threading
 import time
+from functools import partial
 from typing import Any
 
 from cdpr_msgs.srv import Burst, PlayNext, Seek
@@ -31,32 +33,26 @@ from cdpr_ros.bags import (
     BagError,
     BagReader,
     PlaybackClock,
-    Prefetch,
     absolute_topic,
     compile_regex,
     import_message_class,
-    merge_by_time,
     parse_remap,
     plan_playback,
     playback_window,
     regex_error,
 )
 from cdpr_ros.bags.playback import Delivery, delivery_report, poll_until, qos_words
+from cdpr_ros.bags.scheduler import PlaybackScheduler
 from cdpr_ros.ros.params import Param, ParameterTable, topic_names_error
 from cdpr_ros.ros.runner import run_node
 
 VOLATILE_DEPTH = 1000  # publisher history for volatile topics: bursts aren't dropped locally
-PAUSED_POLL = 0.1  # s
 REALTIME_PRIORITY = 10  # SCHED_FIFO priority of the playback thread with realtime:=true
 # s from "every subscriber matched" to the first message: a subscription counts once our writer
 # has matched it, but its own reader accepts our samples only once it has matched our writer
 # too (a separate discovery message); a sample sent before that is dropped by the reader and
 # resent only if the writer still holds it, which a latched depth-1 topic no longer does
 MATCH_GRACE = 0.5
-READ_AHEAD = 1000  # messages read before they are due (split files opened ahead of time)
-PREFETCH_MARGIN_NS = 3_000_000  # read ahead only until this long before the next message
-BURST_TIMEOUT = 10.0  # s a ~/burst or ~/play_next call waits for its messages
-DUE, STOPPED, SEEK = "due", "stopped", "seek"
 
 PARAMETERS = ParameterTable(
     Param("bag", "", "bag folder (metadata.yaml, MCAP or sqlite3, versions 4-9) or a "
@@ -141,19 +137,17 @@ def validate(changes: dict[str, Any], values: dict[str, Any]) -> str | None:
 
 
 class BagPlayer(Node):
-    """Publishes a bag's messages with their recorded timing; see the module docstring."""
+    """Publishes a bag's messages with their recorded timing (a :class:`PlaybackScheduler` on
+    its own thread); see the module docstring."""
 
     def __init__(self) -> None:
         super().__init__("bag_player")
-        self._play_clock: PlaybackClock | None = None
-        self._wake = threading.Event()
         self._stop = threading.Event()
         self.error: str | None = None
         values = PARAMETERS.declare(self, validate=validate)
         PARAMETERS.bind(self, validate=validate, apply=self._apply)
         self._loop = bool(values["loop"])
         self._exit_when_done = bool(values["exit_when_done"])
-        self._clock_rate = float(values["clock_rate"])
         if values["clock"] and self.get_parameter("use_sim_time").value:
             raise ValueError("clock:=true publishes /clock; the player itself must not use "
                              "use_sim_time")
@@ -161,17 +155,11 @@ class BagPlayer(Node):
         try:
             for path in [values["bag"], *values["bags"]] if values["bag"] else values["bags"]:
                 self._bags.append(BagReader(path))
-            self._setup(values)
+            self._scheduler = self._setup(values)
         except BaseException:
             for bag in self._bags:
                 bag.close()
             raise
-        self._seek_to: int | None = None
-        self._prefetch: Prefetch[Any] | None = None
-        self._burst_lock = threading.Lock()
-        self._burst_left = 0
-        self._burst_done = 0
-        self._burst_event = threading.Event()
         self._done_pub = self.create_publisher(Bool, "~/play_done", QoSProfile(
             depth=1, reliability=ReliabilityPolicy.RELIABLE,
             durability=DurabilityPolicy.TRANSIENT_LOCAL))
@@ -186,14 +174,14 @@ class BagPlayer(Node):
     def _apply(self, changes: dict[str, Any]) -> None:
         """Run-time changes (rate, loop), once rclpy has committed them."""
         for name, value in changes.items():
-            if name == "rate" and self._play_clock is not None:
-                self._play_clock.set_rate(float(value))
-                self._wake.set()
+            if name == "rate":
+                self._scheduler.clock.set_rate(float(value))
+                self._scheduler.wake()
             elif name == "loop":
                 self._loop = bool(value)
 
-    def _setup(self, values: dict[str, Any]) -> None:
-        """Publishers per the playback plan, the time window and the clock."""
+    def _setup(self, values: dict[str, Any]) -> PlaybackScheduler:
+        """Publishers per the playback plan, and the scheduler of the time window."""
         bag_conns = [bag.connections for bag in self._bags]
         names = ", ".join(str(bag.path) for bag in self._bags)
         plan = plan_playback(bag_conns, {absolute_topic(t) for t in values["topics"]},
@@ -226,40 +214,45 @@ class BagPlayer(Node):
         self._busy_pubs = [by_topic[t] for t in sorted(busy)]
         spans = [b for b in (bag.bounds() for bag in self._bags) if b is not None]
         bounds = (min(s for s, _ in spans), max(e for _, e in spans)) if spans else None
-        self._start, self._stop_at = playback_window(bounds, values["start_offset"],
-                                                     values["duration"])
+        start, stop_at = playback_window(bounds, values["start_offset"], values["duration"])
         until = (int(values["playback_until_nsec"])
                  or int(round(values["playback_until_sec"] * 1e9)))
         if until:
-            self._stop_at = until if self._stop_at is None else min(self._stop_at, until)
+            stop_at = until if stop_at is None else min(stop_at, until)
         self._clock_pub = self.create_publisher(ClockMsg, "/clock", QoSProfile(
             depth=1, reliability=ReliabilityPolicy.RELIABLE)) if values["clock"] else None
-        self._play_clock = PlaybackClock(self._start, float(values["rate"]),
-                                         bool(values["start_paused"]))
+        clock = PlaybackClock(start, float(values["rate"]), bool(values["start_paused"]))
+        scheduler = PlaybackScheduler(
+            self._bags, self._conns, (start, stop_at), clock, self._publish,
+            self._publish_clock if self._clock_pub is not None else None,
+            float(values["clock_rate"]), int(values["busy_wait"] * 1e9), self._stop,
+            self.get_logger().info)
         self._wait_subs = int(values["wait_for_subscribers"])
         self._delay = float(values["delay"])
         self._ack_timeout = float(values["ack_timeout"])
-        self._spin_ns = int(values["busy_wait"] * 1e9)
         self._realtime = bool(values["realtime"])
         self.get_logger().info(
             f"playing {names}: {sum(map(len, self._conns))} topic(s)"
-            f"{' [paused]' if self._play_clock.paused else ''}")
+            f"{' [paused]' if clock.paused else ''}")
+        return scheduler
 
     # -- playback thread ----------------------------------------------------------------------
 
     def _run(self) -> None:
+        """The playback thread: wait for subscribers and the delay, play (looping), finish."""
+        scheduler = self._scheduler
         # Freeze the start-up heap (rclpy, numpy, rosbags: ~10^5 objects) out of the garbage
         # collector: a full collection traversing it stalls this thread by 1-3 ms, which is
         # what p99 playback timing measured once the package had grown a few modules.
         gc.collect()
         gc.freeze()
         if self._realtime:
-            self._make_realtime()
+            self._make_realtime(scheduler)
         ok = False
         try:
             if self._wait_for_subscribers() and not self._stop.wait(self._delay):
                 while not self._stop.is_set():
-                    self._play_once()
+                    scheduler.play_once()
                     if not self._loop or self._stop.is_set() or not any(self._conns):
                         break
                 ok = not self._stop.is_set()
@@ -269,19 +262,19 @@ class BagPlayer(Node):
         except Exception as exc:  # a failing publish etc.: one line, then exit
             self.error = f"playback failed: {' '.join(str(exc).split()) or type(exc).__name__}"
             self.get_logger().error(self.error)
-        self._end_burst()
+        scheduler.end_burst()
         if self._stop.is_set():
             return
         self._finish(ok)
 
-    def _make_realtime(self) -> None:
+    def _make_realtime(self, scheduler: PlaybackScheduler) -> None:
         try:  # pid 0: this thread only
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(REALTIME_PRIORITY))
         except (AttributeError, OSError) as exc:
             self.get_logger().warning(f"realtime: SCHED_FIFO not permitted ({exc}); playing "
                                       "with normal scheduling")
             return
-        self._spin_ns = 0  # an RT thread wakes on time; spinning would only starve the core
+        scheduler.spin_ns = 0  # an RT thread wakes on time; spinning would only starve the core
         self.get_logger().info(f"playback thread runs SCHED_FIFO {REALTIME_PRIORITY}")
 
     def _finish(self, ok: bool) -> None:
@@ -306,7 +299,7 @@ class BagPlayer(Node):
         """Per topic what was published, and acknowledged by ``deadline`` (monotonic s)."""
         reliable = {t: p for t, p in self._bag_pubs.items()
                     if p.qos_profile.reliability == ReliabilityPolicy.RELIABLE}
-        acked = poll_until({t: lambda p=p: p.wait_for_all_acked(Duration())
+        acked = poll_until({t: partial(p.wait_for_all_acked, Duration())
                             for t, p in reliable.items()}, deadline, self._stop.wait)
         return [Delivery(t, qos_words(p.qos_profile), self._sent[t], p.get_subscription_count(),
                          t in acked if t in reliable else None)
@@ -329,118 +322,17 @@ class BagPlayer(Node):
             self._stop.wait(0.02)
         return False
 
-    def _play_once(self) -> None:
-        """Play the window once (from a seek's time on after one)."""
-        assert self._play_clock is not None
-        position = self._start
-        self._play_clock.restart(position)
-        self._next_clock = time.monotonic_ns()
-        if not any(self._conns):
-            return
-        while True:
-            seek = None
-            stream = self._stream(position)
-            try:
-                for index, (conn, stamp, data) in stream:
-                    outcome = self._sleep_until(stamp)
-                    if outcome == STOPPED:
-                        return
-                    if outcome == SEEK:
-                        seek = self._seek_to
-                        self._seek_to = None
-                        break
-                    if self._clock_pub is not None and self._clock_rate == 0:
-                        self._publish_clock(stamp)
-                    self._pubs[key := (index, conn.id)].publish(data)
-                    self._sent[self._routes[key]] += 1
-                    self._count_burst(stamp)
-            finally:
-                self._prefetch = None
-            if seek is None:
-                return
-            position = max(seek, self._start)
-            self._play_clock.restart(position)  # paused stays paused, at the new time
-            self.get_logger().info(f"seek to {position} ns")
-
-    def _stream(self, start: int) -> Prefetch[tuple[int, tuple[Any, int, bytes]]]:
-        """The messages of every bag from ``start``, merged by time, read ahead while the
-        playback waits (:meth:`_sleep_until`)."""
-        order = [i for i, conns in enumerate(self._conns) if conns]  # no connections: all
-        merged = merge_by_time([self._bags[i].messages(self._conns[i], start, self._stop_at)
-                                for i in order])
-        self._prefetch = Prefetch(((order[k], m) for k, m in merged), READ_AHEAD)
-        return self._prefetch
-
-    def _sleep_until(self, stamp: int) -> str:
-        """Wait until bag time ``stamp`` is due, publishing /clock meanwhile: DUE, or STOPPED,
-        or SEEK (a seek came in). While paused, a burst makes the next messages due at once."""
-        assert self._play_clock is not None
-        period = int(1e9 / self._clock_rate) if self._clock_rate > 0 else 0
-        while not self._stop.is_set():
-            self._wake.clear()
-            if self._seek_to is not None:
-                return SEEK
-            due = self._play_clock.wall_due(stamp)
-            if due is None and self._burst_left > 0:
-                return DUE
-            now = time.monotonic_ns()
-            if due is not None and now >= due:
-                return DUE
-            clock_due = self._clock_pub is not None and period and due is not None
-            if due is not None and due - now <= self._spin_ns and not (
-                    clock_due and self._next_clock <= due):
-                while time.monotonic_ns() < due:
-                    pass
-                return STOPPED if self._stop.is_set() else DUE
-            prefetch = self._prefetch
-            if prefetch is not None:  # read ahead while nothing is due
-                prefetch.fill(now + int(PAUSED_POLL * 1e9) if due is None
-                              else due - PREFETCH_MARGIN_NS)
-                now = time.monotonic_ns()
-                if due is not None and now >= due:
-                    return DUE
-            wait = PAUSED_POLL if due is None else (due - now - self._spin_ns) / 1e9
-            if clock_due:
-                if now >= self._next_clock:
-                    self._publish_clock(self._play_clock.bag_now())
-                    self._next_clock += period
-                    if self._next_clock <= now:
-                        self._next_clock = now + period
-                wait = min(wait, (self._next_clock - now) / 1e9)
-            self._wake.wait(max(wait, 0.0))
-        return STOPPED
-
-    def _count_burst(self, stamp: int) -> None:
-        """After a publish: one more of a running burst, the paused clock now at ``stamp``."""
-        assert self._play_clock is not None
-        with self._burst_lock:
-            if self._burst_left > 0 and self._play_clock.paused:
-                self._burst_left -= 1
-                self._burst_done += 1
-                self._play_clock.restart(stamp)
-                if self._burst_left == 0:
-                    self._burst_event.set()
-
-    def _end_burst(self) -> None:
-        """Playback over: a burst still waiting gets what was published."""
-        with self._burst_lock:
-            self._burst_left = 0
-            self._burst_event.set()
+    def _publish(self, index: int, conn: Connection, data: bytes) -> None:
+        """Publish one message of bag ``index`` (raw bytes) on its output topic."""
+        self._pubs[key := (index, conn.id)].publish(data)
+        self._sent[self._routes[key]] += 1
 
     def burst(self, count: int) -> int:
         """Publish the next ``count`` messages now, while paused: how many were (fewer at the
         end of the bag; 0 when not paused or the playback is over)."""
-        assert self._play_clock is not None
-        if count <= 0 or not self._play_clock.paused or not self._thread.is_alive():
+        if not self._thread.is_alive():
             return 0
-        with self._burst_lock:
-            self._burst_left, self._burst_done = count, 0
-            self._burst_event.clear()
-        self._wake.set()
-        self._burst_event.wait(BURST_TIMEOUT)
-        with self._burst_lock:
-            self._burst_left = 0
-            return self._burst_done
+        return self._scheduler.burst(count)
 
     def _publish_clock(self, stamp: int) -> None:
         assert self._clock_pub is not None
@@ -451,24 +343,21 @@ class BagPlayer(Node):
     # -- services -----------------------------------------------------------------------------
 
     def _srv_pause(self, _req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
-        assert self._play_clock is not None
-        self._play_clock.set_paused(True)
-        self._wake.set()
+        self._scheduler.clock.set_paused(True)
+        self._scheduler.wake()
         resp.success, resp.message = True, "paused"
         return resp
 
     def _srv_resume(self, _req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
-        assert self._play_clock is not None
-        self._play_clock.set_paused(False)
-        self._wake.set()
+        self._scheduler.clock.set_paused(False)
+        self._scheduler.wake()
         resp.success, resp.message = True, "playing"
         return resp
 
     def _srv_seek(self, req: Seek.Request, resp: Seek.Response) -> Seek.Response:
         resp.success = self._thread.is_alive()
         if resp.success:
-            self._seek_to = req.time.sec * 1_000_000_000 + req.time.nanosec
-            self._wake.set()
+            self._scheduler.seek(req.time.sec * 1_000_000_000 + req.time.nanosec)
         return resp
 
     def _srv_burst(self, req: Burst.Request, resp: Burst.Response) -> Burst.Response:
@@ -483,7 +372,7 @@ class BagPlayer(Node):
     def close(self) -> None:
         """Stop the playback thread and close the bags (run_node calls this on exit)."""
         self._stop.set()
-        self._wake.set()
+        self._scheduler.wake()
         if self._thread.is_alive() and self._thread is not threading.current_thread():
             self._thread.join(timeout=3.0)
         for bag in self._bags:

@@ -17,6 +17,7 @@ from __future__ import annotations
 import sys
 import time
 from datetime import datetime
+from functools import partial
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -198,7 +199,7 @@ class BagRecorder(Node):
         # a flood); the sequence numbers in the message info count the losses instead
         self._subs[topic] = self.create_subscription(
             msg_class, topic,
-            with_message_info(lambda data, info, t=topic: self._on_message(t, data, info)),
+            with_message_info(partial(self._on_message, topic)),
             recording, raw=True)
         self._gaps.publishers(topic, self._subs[topic].get_publisher_count())
         self.get_logger().info(f"subscribed to {topic} [{msgtype}]"

@@ -60,11 +60,16 @@ def node_names(argv: list[str]) -> list[str]:
 
 def factory(name: str) -> Callable[[], Node]:
     module, cls = COMPOSABLE[name].split(":")
-    return getattr(importlib.import_module(module), cls)  # type: ignore[no-any-return]
+    return getattr(importlib.import_module(module), cls)
 
 
 def main(args: list[str] | None = None) -> int:
     argv = sys.argv if args is None else args
+    if any(a in ("-h", "--help") for a in argv[1:argv.index("--ros-args")
+                                                if "--ros-args" in argv else None]):
+        print(f"usage: compose <node> [<node> ...] [--ros-args ...]\n\n{__doc__}\n"
+              f"composable nodes: {', '.join(COMPOSABLE)}")
+        return 0
     try:
         names = node_names(argv)
     except ValueError as exc:

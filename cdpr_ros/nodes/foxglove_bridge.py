@@ -22,6 +22,7 @@ from __future__ import annotations
 import json
 import sys
 import threading
+from functools import partial
 from typing import Any
 
 import foxglove
@@ -113,7 +114,7 @@ class FoxgloveBridge(Node):
                 capabilities=[Capability.Parameters, Capability.Services],
                 server_listener=_Listener(self), supported_encodings=["cdr", "json"],
                 services=[self._service(name) for name in values["services"]])
-        except Exception as exc:  # the SDK's FoxgloveError: a port in use, a bad address
+        except RuntimeError as exc:  # the SDK's FoxgloveError: a port in use, a bad address
             raise ValueError(f"cannot serve on {values['host']}:{values['port']}: "
                              f"{' '.join(str(exc).split())}") from None
         self.graph = GraphClient(f"{self.get_name()}_calls")  # parameter and service calls
@@ -152,7 +153,7 @@ class FoxgloveBridge(Node):
         self.channels[topic] = channel
         decode = msg_class if topic in (self.state_topic, self.setpoint_topic) else None
         self.subs[topic] = self.create_subscription(
-            msg_class, topic, lambda data, t=topic: self._on_message(t, data, decode),
+            msg_class, topic, partial(self._on_message, topic, decode=decode),
             adapted_qos(offered, SUBSCRIPTION_DEPTH), raw=True)
         self.get_logger().info(f"bridging {topic} [{msgtype}]")
 
@@ -194,7 +195,7 @@ class FoxgloveBridge(Node):
                 names.append(full)
         return sorted(set(names))
 
-    def get_parameters(self, names: list[str]) -> list[foxglove.Parameter]:
+    def remote_parameters(self, names: list[str]) -> list[foxglove.Parameter]:
         """The named parameters (all of every offered node for none); unreachable nodes are
         reported as a warning status and left out."""
         wanted: dict[str, list[str]] = {}
@@ -237,7 +238,8 @@ class FoxgloveBridge(Node):
                 out[parameter] = one[0]
         return out
 
-    def set_parameters(self, parameters: list[foxglove.Parameter]) -> list[foxglove.Parameter]:
+    def set_remote_parameters(self, parameters: list[foxglove.Parameter]
+                              ) -> list[foxglove.Parameter]:
         """Set each on its node; the values the nodes hold afterwards. A refusal (the node's
         reason, a bad name or type) is an error status naming the parameter."""
         for p in parameters:
@@ -254,7 +256,7 @@ class FoxgloveBridge(Node):
                 self.status(StatusLevel.Error, f"{p.name} refused by {node}: {reason}")
             else:
                 self.get_logger().info(f"client set {p.name} = {value!r}")
-        return self.get_parameters([p.name for p in parameters])
+        return self.remote_parameters([p.name for p in parameters])
 
     def status(self, level: StatusLevel, text: str) -> None:
         """A status message to every client, and the same line in the log."""
@@ -299,7 +301,7 @@ class _Listener(foxglove.ServerListener):
     def on_get_parameters(self, client: Client, param_names: list[str],
                           request_id: str | None = None) -> list[foxglove.Parameter]:
         try:
-            return self.bridge.get_parameters(param_names)
+            return self.bridge.remote_parameters(param_names)
         except Exception as exc:  # the client sees why, the SDK's thread goes on
             self.bridge.status(StatusLevel.Error, f"getting parameters: {exc!r}")
             return []
@@ -307,7 +309,7 @@ class _Listener(foxglove.ServerListener):
     def on_set_parameters(self, client: Client, parameters: list[foxglove.Parameter],
                           request_id: str | None = None) -> list[foxglove.Parameter]:
         try:
-            return self.bridge.set_parameters(parameters)
+            return self.bridge.set_remote_parameters(parameters)
         except Exception as exc:
             self.bridge.status(StatusLevel.Error, f"setting parameters: {exc!r}")
             return []

@@ -30,6 +30,7 @@ from typing import Any
 from cdpr_ros.nodes.controller_node import PARAMETERS as CONTROLLER_PARAMETERS
 from cdpr_ros.nodes.controller_node import ControllerNode, controller_name_param
 from cdpr_ros.policy.controller import PolicyController
+from cdpr_ros.policy.factory import policy_from_file
 from cdpr_ros.policy.file_format import RUNTIMES, manifest_path
 from cdpr_ros.rl.manifest import PolicyError
 from cdpr_ros.ros.params import Param, ParameterTable
@@ -93,8 +94,7 @@ class PolicyControllerNode(ControllerNode):
         self.start()
 
     def _load(self, name_or_path: str) -> PolicyController:
-        return PolicyController.from_file(self.robot, name_or_path, self.trusted,
-                                          self.values["runtime"])
+        return policy_from_file(self.robot, name_or_path, self.trusted, self.values["runtime"])
 
     @property
     def controller(self) -> PolicyController:

@@ -146,7 +146,8 @@ class ServoDriverNode(LifecycleNode):
                 self.robot, initial_position=values["initial_position"],
                 counts_per_rev=values["sim_encoder_counts"],
                 command_latency=values["sim_latency"], read_latency=values["sim_latency"])
-        from cdpr_ros.hardware.dynamixel_bus import DynamixelBus, DynamixelConfig
+        from cdpr_ros.hardware.dynamixel_bus import DynamixelBus
+        from cdpr_ros.hardware.dynamixel_config import DynamixelConfig
 
         config = DynamixelConfig.load(values["bus_config"] or None)
         if len(config.ids) != self.robot.n_cables:

@@ -33,7 +33,7 @@ class TunedGainsNode(ControllerNode):
     """A controller node whose gains are a ``gains_type`` dataclass built from the parameters
     named in ``gain_params`` and, with ``use_tuned_gains``, the tuned table."""
 
-    gains_type: type
+    gains_type: type[Any]
     gain_params: tuple[str, ...]
 
     def gains_of(self, values: dict[str, Any]) -> Any:

@@ -34,6 +34,8 @@ from cdpr_ros.reference.trajectories import DEFAULT_PERIODS, make_timed
 
 @dataclass
 class Segment:
+    """One scored run: ``controller`` on ``trajectory`` with that ``period`` (s)."""
+
     controller: str
     trajectory: str
     period: float
@@ -159,6 +161,7 @@ def unready(diagnostics: list[tuple[float, Any]], controllers: list[str], record
 
 
 def plot(path: Path, rows: list[dict]) -> None:
+    """Per segment the path against the reference (top) and the error over time (bottom)."""
     plt = pyplot()
     fig, axes = plt.subplots(2, len(rows), figsize=(4.2 * len(rows), 7.5), squeeze=False)
     for i, row in enumerate(rows):
@@ -205,127 +208,151 @@ def bridge_url(log: Path | None) -> str | None:
     return found.group(1) if found else None
 
 
-def run(out: Path, policy: str = "ppo_residual", duration: float = 60.0,
-        rate: float = 10.0, robot: str = "sim", foxglove_port: int = 8765) -> int:
-    """One demo run into ``out``: about ``duration`` s of segments (``policy`` for the swap,
-    controllers at ``rate`` Hz, the robot side ``robot``: sim or servo, foxglove_bridge on
-    ``foxglove_port``: 0 any free port, -1 none); prints the report and returns 0."""
-    from cdpr_msgs.msg import CableForces, EndEffectorState, TrajectorySetpoint
-    from diagnostic_msgs.msg import DiagnosticArray
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
+@dataclass
+class Streams:
+    """What the demo's client collects, each a list of (monotonic receive time, message) that
+    fills while the graph runs."""
 
-    from cdpr_ros.ros.conversions import stamp_to_ns, xyz
+    states: list[tuple[float, Any]]
+    commands: list[tuple[float, Any]]
+    setpoints: list[tuple[float, Any]]
+    diagnostics: list[tuple[float, Any]]
 
-    if robot not in STATUS_NAMES:
-        raise ValueError(f"robot side {robot!r}: expected one of {', '.join(STATUS_NAMES)}")
+    @classmethod
+    def subscribe(cls, client: GraphClient) -> Streams:
+        """Subscribe ``client`` to the robot's state, the commands it applies, the setpoints
+        and /diagnostics (deep reliable queues: nothing of the run is dropped)."""
+        from cdpr_msgs.msg import CableForces, EndEffectorState, TrajectorySetpoint
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    bag = fresh_bag_path(out)
-    params = config_dir() / "demo.yaml"
-    segments = default_segments(policy, duration)
-    deep = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE)
-    print(f"cdpr_ros demo: {len(segments)} segments, about {duration:.0f} s; logs in {out}")
-    with GraphClient("cdpr_demo") as client, Graph() as graph:
-        states_raw = client.collect(EndEffectorState, "cdpr/state", deep)
-        commands = client.collect(CableForces, "cdpr/cable_forces", deep)
-        setpoints = client.collect(TrajectorySetpoint, "cdpr/setpoint", deep)
-        diagnostics = client.collect(DiagnosticArray, "/diagnostics", deep)
-        common = {"params_file": params, "log_dir": out / "logs"}
-        # first in, last out: Graph stops in reverse order (SIGINT first), so the recorder
-        # closes its bag once every other node has stopped
-        recorder = graph.add(NodeProcess("bag_recorder", log_dir=out / "logs", params={
-            "topics": recorded_topics(policy), "output": str(bag), "storage": "mcap",
-            "repeat_transient_local": True}))
-        for node in robot_side_nodes(robot, **common):
-            graph.add(node)
-        graph.add(NodeProcess("pid_controller", params={"control_rate": rate}, **common))
-        graph.add(NodeProcess("policy_controller", node_name=policy,
-                              params={"policy": policy, "controller_name": policy,
-                                      "output_topic": f"cdpr/{policy}/cable_forces",
-                                      "control_rate": rate}, **common))
-        graph.add(NodeProcess("trajectory_publisher", **common))
-        graph.add(NodeProcess("command_arbiter",
-                              params={"controllers": ["pid", policy]}, **common))
-        bridge = None
-        if foxglove_port >= 0 and not port_free(foxglove_port):
-            print(f"live view off: port {foxglove_port} on 127.0.0.1 is in use "
-                  "(--foxglove-port 0 takes a free one)", file=sys.stderr)
-        elif foxglove_port >= 0:
-            bridge = graph.add(NodeProcess("foxglove_bridge", log_dir=out / "logs",
+        deep = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE)
+        return cls(states=client.collect(EndEffectorState, "cdpr/state", deep),
+                   commands=client.collect(CableForces, "cdpr/cable_forces", deep),
+                   setpoints=client.collect(TrajectorySetpoint, "cdpr/setpoint", deep),
+                   diagnostics=client.collect(DiagnosticArray, "/diagnostics", deep))
+
+
+def start_nodes(graph: Graph, out: Path, bag: Path, policy: str, rate: float, robot: str,
+                foxglove_port: int) -> tuple[NodeProcess, NodeProcess | None]:
+    """Start the recorder (into ``bag``), the robot side, both controllers at ``rate`` Hz, the
+    trajectory publisher, the arbiter and, if its port is free, foxglove_bridge: (recorder,
+    bridge or None)."""
+    logs = out / "logs"
+    common: dict[str, Any] = {"params_file": config_dir() / "demo.yaml", "log_dir": logs}
+    # first in, last out: Graph stops in reverse order (SIGINT first), so the recorder
+    # closes its bag once every other node has stopped
+    recorder = graph.add(NodeProcess("bag_recorder", log_dir=logs, params={
+        "topics": recorded_topics(policy), "output": str(bag), "storage": "mcap",
+        "repeat_transient_local": True}))
+    for node in robot_side_nodes(robot, **common):
+        graph.add(node)
+    graph.add(NodeProcess("pid_controller", params={"control_rate": rate}, **common))
+    graph.add(NodeProcess("policy_controller", node_name=policy,
+                          params={"policy": policy, "controller_name": policy,
+                                  "output_topic": f"cdpr/{policy}/cable_forces",
+                                  "control_rate": rate}, **common))
+    graph.add(NodeProcess("trajectory_publisher", **common))
+    graph.add(NodeProcess("command_arbiter", params={"controllers": ["pid", policy]}, **common))
+    if foxglove_port < 0:
+        return recorder, None
+    if not port_free(foxglove_port):
+        print(f"live view off: port {foxglove_port} on 127.0.0.1 is in use "
+              "(--foxglove-port 0 takes a free one)", file=sys.stderr)
+        return recorder, None
+    return recorder, graph.add(NodeProcess("foxglove_bridge", log_dir=logs,
                                            params={"port": foxglove_port}))
-        wait_until(lambda: len(commands) > 5 and len(states_raw) > 5, 60, "the graph to come up",
-                   graph)
-        # Start a segment only once every controller has discovered the trajectory_publisher
-        # and the robot itself (its own view, in its diagnostics: what this client or the graph
-        # sees says nothing about it) and the recorder has subscribed to every recorded topic.
-        # Started earlier, a controller that has not yet found cdpr/setpoint holds still: PID
-        # held 0.8 to 3 s of the first circle in 2 of 3 runs (29 and 88 mm RMS).
-        topics = recorded_topics(policy)
 
-        def missing() -> list[str]:
-            return unready(diagnostics, ["pid_controller", policy],
-                           recorder_topics(client, topics), topics)
 
-        wait_until(lambda: not missing(), 60, "every node to discover its inputs", graph,
-                   describe=lambda: "; ".join(missing()))
-        side = "sim_node" if robot == "sim" else "servo_driver + state_estimator"
-        print(f"graph up: {side}, pid_controller, policy_controller "
-              f"({policy}), trajectory_publisher, command_arbiter; recording {bag}")
-        if bridge is not None:
-            wait_until(lambda: bridge_url(bridge.log_path) is not None, 30,
-                       "foxglove_bridge's URL in its log", graph)
-            url = bridge_url(bridge.log_path)
-            print(f"live view: open https://app.foxglove.dev/?ds=foxglove-websocket&ds.url={url}"
-                  f" (or Foxglove desktop: Open connection, Foxglove WebSocket, {url}); "
-                  f"3D panel topic /cdpr/scene")
-        starts: list[int] = []
-        ends: list[float] = []
-        settle = 2.0
-        for seg in segments:
-            start = make_timed(seg.trajectory, period=seg.period).start
-            if np.linalg.norm(xyz(states_raw[-1][1].position) - start) > 0.02:
-                # move to where the segment starts (not scored), with PID
-                client.set_parameters("command_arbiter", {"active_controller": "pid"})
-                client.set_parameters("trajectory_publisher", {
-                    "trajectory": "point", "goal": start.tolist(), "period": 3.0,
-                    "running": True})
-                print(f"  {'pid':>12} to the start of {seg.trajectory} (3.0 s, not scored)")
-                time.sleep(3.5)
-            result = client.set_parameters("command_arbiter", {"active_controller":
-                                                                seg.controller})
-            if not result[0][0]:
-                raise RuntimeError(f"switch to {seg.controller} refused: {result[0][1]}")
-            before = setpoints[-1][1].segment if setpoints else -1
-            result = client.set_parameters("trajectory_publisher", {
-                "trajectory": seg.trajectory, "period": seg.period, "running": True})
-            if not all(ok for ok, _ in result):
-                raise RuntimeError(f"trajectory {seg.trajectory} refused: {result}")
+def wait_for_inputs(client: GraphClient, graph: Graph, streams: Streams, policy: str) -> None:
+    """Wait until the robot and the controllers run, then until every controller has
+    discovered the trajectory_publisher and the robot itself (its own view, in its
+    diagnostics: what this client or the graph sees says nothing about it) and the recorder has
+    subscribed to every recorded topic. Started earlier, a controller that has not yet found
+    cdpr/setpoint holds still: PID held 0.8 to 3 s of the first circle in 2 of 3 runs (29 and
+    88 mm RMS)."""
+    wait_until(lambda: len(streams.commands) > 5 and len(streams.states) > 5, 60,
+               "the graph to come up", graph)
+    topics = recorded_topics(policy)
 
-            def first_new(b=before, name=seg.trajectory):
-                return next((m for _, m in reversed(setpoints)
-                             if m.segment > b and m.trajectory == name and m.index == 0), None)
+    def missing() -> list[str]:
+        return unready(streams.diagnostics, ["pid_controller", policy],
+                       recorder_topics(client, topics), topics)
 
-            wait_until(lambda: first_new() is not None, 10, "the new setpoints", graph)
-            starts.append(stamp_to_ns(first_new().header.stamp))
-            length = make_timed(seg.trajectory, period=seg.period).duration + settle
-            print(f"  {seg.controller:>12} on {seg.trajectory:<8} ({length:.1f} s)", flush=True)
-            end = time.monotonic() + length
-            while time.monotonic() < end:
-                graph.check_running()
-                time.sleep(0.1)
-            # the segment ends before the next request: what follows belongs to the next one
-            ends.append(time.monotonic())
-        time.sleep(0.3)
-        graph.stop()
-    recorded = bool(recorder.proc and recorder.proc.returncode == 0
-                    and (bag / "metadata.yaml").is_file())
-    if not recorded:
-        print(f"warning: bag_recorder failed, no bag (see {recorder.log_path})", file=sys.stderr)
-    states = {stamp_to_ns(m.header.stamp): xyz(m.position) for _, m in states_raw}
-    rows = [segment_metrics(seg, t0, t1, states, commands, diagnostics, rate,
-                            STATUS_NAMES[robot])
-            for seg, t0, t1 in zip(segments, starts, ends, strict=True)]
+    wait_until(lambda: not missing(), 60, "every node to discover its inputs", graph,
+               describe=lambda: "; ".join(missing()))
+
+
+def announce_live_view(bridge: NodeProcess, graph: Graph) -> None:
+    """Wait for foxglove_bridge's URL in its log and print how to open the live view."""
+    wait_until(lambda: bridge_url(bridge.log_path) is not None, 30,
+               "foxglove_bridge's URL in its log", graph)
+    url = bridge_url(bridge.log_path)
+    print(f"live view: open https://app.foxglove.dev/?ds=foxglove-websocket&ds.url={url}"
+          f" (or Foxglove desktop: Open connection, Foxglove WebSocket, {url}); "
+          f"3D panel topic /cdpr/scene")
+
+
+def move_to_start(client: GraphClient, streams: Streams, seg: Segment) -> None:
+    """Bring the robot to where ``seg`` starts (with PID, not scored) unless it is within
+    2 cm of it."""
+    from cdpr_ros.ros.conversions import xyz
+
+    start = make_timed(seg.trajectory, period=seg.period).start
+    if np.linalg.norm(xyz(streams.states[-1][1].position) - start) <= 0.02:
+        return
+    client.set_parameters("command_arbiter", {"active_controller": "pid"})
+    client.set_parameters("trajectory_publisher", {
+        "trajectory": "point", "goal": start.tolist(), "period": 3.0, "running": True})
+    print(f"  {'pid':>12} to the start of {seg.trajectory} (3.0 s, not scored)")
+    time.sleep(3.5)
+
+
+def start_segment(client: GraphClient, graph: Graph, streams: Streams, seg: Segment) -> int:
+    """Switch the arbiter to ``seg``'s controller and start its trajectory: the stamp (ROS
+    time, ns) of the trajectory's first setpoint."""
+    from cdpr_ros.ros.conversions import stamp_to_ns
+
+    result = client.set_parameters("command_arbiter", {"active_controller": seg.controller})
+    if not result[0][0]:
+        raise RuntimeError(f"switch to {seg.controller} refused: {result[0][1]}")
+    setpoints = streams.setpoints
+    before = setpoints[-1][1].segment if setpoints else -1
+    result = client.set_parameters("trajectory_publisher", {
+        "trajectory": seg.trajectory, "period": seg.period, "running": True})
+    if not all(ok for ok, _ in result):
+        raise RuntimeError(f"trajectory {seg.trajectory} refused: {result}")
+
+    def first_new() -> Any:
+        return next((m for _, m in reversed(setpoints)
+                     if m.segment > before and m.trajectory == seg.trajectory and m.index == 0),
+                    None)
+
+    wait_until(lambda: first_new() is not None, 10, "the new setpoints", graph)
+    return int(stamp_to_ns(first_new().header.stamp))
+
+
+def drive_segments(client: GraphClient, graph: Graph, streams: Streams,
+                   segments: list[Segment], settle: float = 2.0) -> list[tuple[int, float]]:
+    """Run each segment in turn, its trajectory and ``settle`` s more: per segment the stamp of
+    its first setpoint (ns) and when it ended (monotonic s, before the next request: what
+    follows belongs to the next one)."""
+    bounds = []
+    for seg in segments:
+        move_to_start(client, streams, seg)
+        t0 = start_segment(client, graph, streams, seg)
+        length = make_timed(seg.trajectory, period=seg.period).duration + settle
+        print(f"  {seg.controller:>12} on {seg.trajectory:<8} ({length:.1f} s)", flush=True)
+        end = time.monotonic() + length
+        while time.monotonic() < end:
+            graph.check_running()
+            time.sleep(0.1)
+        bounds.append((t0, time.monotonic()))
+    return bounds
+
+
+def print_table(rows: list[dict]) -> None:
+    """The per-segment table: rate, timed RMS / max (mm), commands and gaps."""
     print()
     print(f"| {'controller':<12} | {'trajectory':<10} | rate (Hz) | RMS (mm) | max (mm) | "
           f"commands | gaps |")
@@ -335,16 +362,60 @@ def run(out: Path, policy: str = "ppo_residual", duration: float = 60.0,
         mx = "-" if r["max_m"] is None else f"{r['max_m'] * 1000:.2f}"
         print(f"| {r['controller']:<12} | {r['trajectory']:<10} | {r['control_rate_hz']:9.1f} | "
               f"{rms:>8} | {mx:>8} | {r['commands']:8d} | {r['gaps']:4d} |")
+
+
+def report(out: Path, rows: list[dict], robot: str, diagnostics: list[tuple[float, Any]],
+           bag: Path | None) -> None:
+    """Print the table, write ``<out>/tracking.png`` and ``<out>/summary.json`` (``bag``:
+    the recording, None if there is none) and print the robot's counters of the run."""
+    print_table(rows)
     plot(out / "tracking.png", rows)
+    counters = sim_counters(diagnostics, STATUS_NAMES[robot])
     summary = {"segments": [{k: v for k, v in r.items() if not k.startswith("_")}
                             for r in rows],
-               "robot_side": robot, "robot": sim_counters(diagnostics, STATUS_NAMES[robot]),
-               "bag": str(bag) if recorded else None}
+               "robot_side": robot, "robot": counters, "bag": None if bag is None else str(bag)}
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    sim = summary["robot"]
-    print(f"\n{STATUS_NAMES[robot]} over the whole run: {sim.get('commands')} commands, "
-          f"{sim.get('gaps')} gaps, {sim.get('rejected')} rejected, {sim.get('clipped')} clipped")
+    print(f"\n{STATUS_NAMES[robot]} over the whole run: {counters.get('commands')} commands, "
+          f"{counters.get('gaps')} gaps, {counters.get('rejected')} rejected, "
+          f"{counters.get('clipped')} clipped")
     print(f"wrote {out / 'summary.json'} and {out / 'tracking.png'}")
-    if recorded:
+    if bag is not None:
         print(f"bag: {bag}  (.venv/bin/cdpr-bag info {bag})")
+
+
+def run(out: Path, policy: str = "ppo_residual", duration: float = 60.0,
+        rate: float = 10.0, robot: str = "sim", foxglove_port: int = 8765) -> int:
+    """One demo run into ``out``: about ``duration`` s of segments (``policy`` for the swap,
+    controllers at ``rate`` Hz, the robot side ``robot``: sim or servo, foxglove_bridge on
+    ``foxglove_port``: 0 any free port, -1 none); prints the report and returns 0."""
+    from cdpr_ros.ros.conversions import stamp_to_ns, xyz
+
+    if robot not in STATUS_NAMES:
+        raise ValueError(f"robot side {robot!r}: expected one of {', '.join(STATUS_NAMES)}")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    bag = fresh_bag_path(out)
+    segments = default_segments(policy, duration)
+    print(f"cdpr_ros demo: {len(segments)} segments, about {duration:.0f} s; logs in {out}")
+    with GraphClient("cdpr_demo") as client, Graph() as graph:
+        streams = Streams.subscribe(client)
+        recorder, bridge = start_nodes(graph, out, bag, policy, rate, robot, foxglove_port)
+        wait_for_inputs(client, graph, streams, policy)
+        side = "sim_node" if robot == "sim" else "servo_driver + state_estimator"
+        print(f"graph up: {side}, pid_controller, policy_controller "
+              f"({policy}), trajectory_publisher, command_arbiter; recording {bag}")
+        if bridge is not None:
+            announce_live_view(bridge, graph)
+        bounds = drive_segments(client, graph, streams, segments)
+        time.sleep(0.3)
+        graph.stop()
+    recorded = bool(recorder.proc and recorder.proc.returncode == 0
+                    and (bag / "metadata.yaml").is_file())
+    if not recorded:
+        print(f"warning: bag_recorder failed, no bag (see {recorder.log_path})", file=sys.stderr)
+    states = {stamp_to_ns(m.header.stamp): xyz(m.position) for _, m in streams.states}
+    rows = [segment_metrics(seg, t0, t1, states, streams.commands, streams.diagnostics, rate,
+                            STATUS_NAMES[robot])
+            for seg, (t0, t1) in zip(segments, bounds, strict=True)]
+    report(out, rows, robot, streams.diagnostics, bag if recorded else None)
     return 0

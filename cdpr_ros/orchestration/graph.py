@@ -246,7 +246,7 @@ class GraphClient:
     def set_parameters(self, node: str, values: dict[str, Any],
                        timeout: float = 10.0) -> list[tuple[bool, str]]:
         """Set parameters of ``node`` through its SetParameters service: (ok, reason) each."""
-        from rcl_interfaces.srv import SetParameters  # type: ignore[import-untyped]
+        from rcl_interfaces.srv import SetParameters
         from rclpy.parameter import Parameter
 
         client = self._client(SetParameters, f"{node}/set_parameters", timeout)
@@ -273,7 +273,7 @@ class GraphClient:
         return list(result.result.names)
 
     def trigger(self, service: str, timeout: float = 10.0) -> tuple[bool, str]:
-        from std_srvs.srv import Trigger  # type: ignore[import-untyped]
+        from std_srvs.srv import Trigger
 
         client = self._client(Trigger, service, timeout)
         result = self._call(client, Trigger.Request(), timeout)

@@ -1,15 +1,17 @@
 """RL policy controller: a trained policy as a :class:`Controller`.
 
-Two sources, one inference interface (:class:`~cdpr_ros.control.network.PolicyNetwork`):
+Two sources, one inference interface (:class:`~cdpr_ros.control.network.PolicyNetwork`), a
+controller made from either by :mod:`cdpr_ros.policy.factory`:
 
-- :meth:`PolicyController.from_file`: the pickle-free export
+- :func:`~cdpr_ros.policy.factory.policy_from_file`: the pickle-free export
   (:mod:`cdpr_ros.policy.file_format`), the only one the nodes load, run by numpy or by
   onnxruntime on its ONNX file (:mod:`cdpr_ros.policy.onnx_format`);
-- :meth:`PolicyController.from_name`: the stable-baselines3 / sb3-contrib zip, which unpickles
-  code and is for training and offline evaluation only. Loading goes through the policy
-  manifest (``policies/manifest.json``): a zip whose sha256 or spaces do not match its entry
-  is refused. :class:`FastPolicy` copies the deterministic actor into numpy, with the same
-  clipping / arg-max that ``predict(deterministic=True)`` applies (equality is tested).
+- :func:`~cdpr_ros.policy.factory.policy_from_name`: the stable-baselines3 / sb3-contrib
+  zip, which unpickles code and is for training and offline evaluation only. Loading goes
+  through the policy manifest (``policies/manifest.json``): a zip whose sha256 or spaces do
+  not match its entry is refused. :class:`FastPolicy` copies the deterministic actor into
+  numpy, with the same clipping / arg-max that ``predict(deterministic=True)`` applies
+  (equality is tested).
 """
 
 from __future__ import annotations
@@ -24,7 +26,6 @@ from cdpr_ros.control.base import Setpoint, State
 from cdpr_ros.control.network import PolicyNetwork
 from cdpr_ros.model.robot import RobotDescription
 from cdpr_ros.paths import policies_dir
-from cdpr_ros.policy.file_format import load_policy_file
 from cdpr_ros.rl.algorithms import algorithm_class
 from cdpr_ros.rl.manifest import PolicyError, read_manifest, sha256_mismatch, space_to_dict
 from cdpr_ros.rl.task import TaskConfig, actions_to_tensions, build_observation
@@ -133,37 +134,6 @@ class PolicyController:
         if network.input_dim != config.obs_dim:
             raise PolicyError(f"policy expects {network.input_dim}-D observations, the task "
                               f"gives {config.obs_dim}-D")
-
-    @staticmethod
-    def create(robot: RobotDescription, network: PolicyNetwork, config: TaskConfig,
-               name: str = "policy", model: Any = None,
-               base: Any = None) -> PolicyController:
-        """The controller of a policy: plain, or a residual one on its ``base`` (a manifest
-        entry's or a spec's description of the model-based controller under it)."""
-        if config.base == "none":
-            return PolicyController(robot, network, config, name=name, model=model)
-        from cdpr_ros.policy.residual import ResidualPolicyController, gains_table
-
-        return ResidualPolicyController(robot, network, config, gains_table(base), name=name,
-                                        model=model)
-
-    @classmethod
-    def from_name(cls, robot: RobotDescription, name_or_path: str,
-                  directory: Path | None = None) -> PolicyController:
-        """From the SB3 zip (unpickles it: training and offline evaluation only)."""
-        model, entry = load_policy(name_or_path, directory)
-        return cls.create(robot, FastPolicy(model), config_from_entry(entry),
-                          name=entry["name"], model=model, base=entry.get("base"))
-
-    @classmethod
-    def from_file(cls, robot: RobotDescription, name_or_path: str,
-                  trusted_manifest: Path | None = None,
-                  runtime: str = "numpy") -> PolicyController:
-        """From the pickle-free export, listed in the package's or the trusted manifest, run
-        by numpy or (``runtime="onnxruntime"``) from its ONNX file."""
-        loaded = load_policy_file(name_or_path, trusted_manifest, runtime)
-        return cls.create(robot, loaded.network, loaded.config, name=loaded.name,
-                          base=loaded.spec.get("base"))
 
     def reset(self) -> None:
         pass

@@ -156,7 +156,8 @@ class CDPRVecEnv(_InProcessVecEnv):
         self._actions = np.asarray(actions)
 
     def step_wait(self) -> VecEnvStepReturn:
-        assert self._actions is not None, "step_async must be called first"
+        if self._actions is None:
+            raise RuntimeError("step_wait() before step_async(): no actions to step with")
         actions = self._actions.reshape(self.num_envs, -1)
         obs, reward, terminated, truncated, reached, out = self.task.step_tensions(
             self.task.action_to_tensions(actions))
@@ -219,7 +220,8 @@ class MultiRateVecEnv(_InProcessVecEnv):
         self._actions = np.asarray(actions)
 
     def step_wait(self) -> VecEnvStepReturn:
-        assert self._actions is not None, "step_async must be called first"
+        if self._actions is None:
+            raise RuntimeError("step_wait() before step_async(): no actions to step with")
         parts = [g.step(self._actions[a:b])
                  for g, a, b in zip(self.groups, self.bounds[:-1], self.bounds[1:], strict=True)]
         obs, rewards, dones, infos = zip(*parts, strict=True)

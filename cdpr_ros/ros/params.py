@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -53,12 +53,13 @@ def finite_vector(value: Sequence[float], length: int, name: str) -> np.ndarray:
 
 def topic_names_error(topics: Sequence[str] | None) -> str:
     """'' if every name is a valid topic name (made absolute), else the reason."""
+    from rclpy.exceptions import NameValidationException
     from rclpy.validate_full_topic_name import validate_full_topic_name
 
     for topic in topics or ():
         try:
             validate_full_topic_name(topic if topic.startswith("/") else "/" + topic)
-        except Exception as exc:  # NameValidationException / InvalidTopicNameException
+        except NameValidationException as exc:  # InvalidTopicNameException among them
             return f"invalid topic name {topic!r}: {' '.join(str(exc).split())}"
     return ""
 
@@ -144,7 +145,7 @@ class ParameterTable:
         if len(self.params) != len(params):
             raise ValueError("duplicate parameter names in a table")
 
-    def __iter__(self):
+    def __iter__(self) -> Iterator[Param]:
         return iter(self.params.values())
 
     def __getitem__(self, name: str) -> Param:

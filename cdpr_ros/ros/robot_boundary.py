@@ -113,7 +113,8 @@ class Brakes(Protocol):
     """The robot's hold: cable lengths locked (the sim: the end effector stopped where it is,
     or at ``at``)."""
 
-    braked: bool
+    @property
+    def braked(self) -> bool: ...
 
     def brake(self, at: np.ndarray | None = None) -> None: ...
 
@@ -319,14 +320,16 @@ class RobotBoundary:
             self.safety.trigger_estop(f"{ESTOP_TOPIC} true")
             self.report_events()
 
-    def _on_estop_service(self, request: Trigger.Request, response: Trigger.Response):
+    def _on_estop_service(self, request: Trigger.Request,
+                          response: Trigger.Response) -> Trigger.Response:
         new = self.safety.trigger_estop("~/estop service")
         self.report_events()
         response.success = True
         response.message = "e-stop latched" if new else "e-stop already latched"
         return response
 
-    def _on_reset_estop(self, request: Trigger.Request, response: Trigger.Response):
+    def _on_reset_estop(self, request: Trigger.Request,
+                        response: Trigger.Response) -> Trigger.Response:
         cleared = self.safety.reset_faults()
         if self.faults_extra:  # the robot's own: they come back at once if still there
             cleared = "; ".join(self.faults_extra) + (

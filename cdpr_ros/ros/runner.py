@@ -10,6 +10,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import yaml
+from rclpy.executors import Executor
 from rclpy.node import Node
 
 from cdpr_ros.ros.introspection import apply_service_introspection
@@ -17,7 +18,7 @@ from cdpr_ros.ros.scheduling import THREAD_PRIORITY, apply_thread_priority
 from cdpr_ros.ros.shutdown import ShutdownGuard, StopRequest
 
 
-def make_executor(kind: str):
+def make_executor(kind: str) -> Executor:
     """``events`` (rclpy's EventsExecutor: about half the round-trip latency here) or
     ``single`` (SingleThreadedExecutor, the fallback)."""
     if kind == "events":
