@@ -1,5 +1,5 @@
-"""One parameter scheme: every YAML in config/ and the README's parameter tables agree with the
-nodes' ParameterTables (so code, YAML and README cannot disagree)."""
+"""One parameter scheme: every YAML in config/ and the docs' parameter tables agree with the
+nodes' ParameterTables (so code, YAML and docs cannot disagree)."""
 
 from __future__ import annotations
 
@@ -44,6 +44,9 @@ def test_params_file_lists_only_what_differs_from_the_defaults(name):
 
 
 def test_readme_parameter_tables_are_generated_from_the_node_tables():
-    text = (REPO / "README.md").read_text()
-    assert sorted(param_docs.documented_nodes(text)) == sorted(param_docs.NODE_MODULES)
-    assert param_docs.render(text) == text, "README.md is stale: run tools/param_docs.py"
+    documented = []
+    for page in param_docs.pages():
+        text = page.read_text()
+        documented += param_docs.documented_nodes(text)
+        assert param_docs.render(text) == text, f"{page} is stale: run tools/param_docs.py"
+    assert sorted(documented) == sorted(param_docs.NODE_MODULES)

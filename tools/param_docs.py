@@ -1,10 +1,11 @@
-"""Write (or check) the README's parameter tables from the nodes' ParameterTables.
+"""Write (or check) the docs' parameter tables from the nodes' ParameterTables.
 
-    .venv/bin/python tools/param_docs.py           # rewrite README.md's tables
-    .venv/bin/python tools/param_docs.py --check   # exit 1 if README.md is out of date
+    .venv/bin/python tools/param_docs.py           # rewrite the tables in docs/*.md
+    .venv/bin/python tools/param_docs.py --check   # exit 1 if a page is out of date
 
-Each node's table sits in README.md between ``<!-- parameters: NODE -->`` and
-``<!-- end parameters -->``; tests/test_parameters.py runs the check.
+Each node's table sits in one page of docs/ (contract.md, demo.md, bags.md) between
+``<!-- parameters: NODE -->`` and ``<!-- end parameters -->``; tests/test_parameters.py runs the
+check, and that every node has exactly one table.
 """
 
 from __future__ import annotations
@@ -15,7 +16,9 @@ import re
 import sys
 from pathlib import Path
 
-README = Path(__file__).resolve().parents[1] / "README.md"
+from cdpr_ros.ros.params import ParameterTable
+
+DOCS = Path(__file__).resolve().parents[1] / "docs"
 NODE_MODULES = {
     "sim_node": "sim_node.sim_node",
     "pid_controller": "cdpr_ros.nodes.pid_controller",
@@ -32,9 +35,10 @@ NODE_MODULES = {
 BLOCK = re.compile(r"(<!-- parameters: (\w+) -->\n).*?(<!-- end parameters -->)", re.S)
 
 
-def parameter_table(node: str):
+def parameter_table(node: str) -> ParameterTable:
     """The ParameterTable of ``node`` (imports its module)."""
-    return importlib.import_module(NODE_MODULES[node]).PARAMETERS
+    table: ParameterTable = importlib.import_module(NODE_MODULES[node]).PARAMETERS
+    return table
 
 
 def render(text: str) -> str:
@@ -43,7 +47,7 @@ def render(text: str) -> str:
     def block(m: re.Match[str]) -> str:
         node = m.group(2)
         if node not in NODE_MODULES:
-            raise KeyError(f"README parameter block for unknown node {node!r}")
+            raise KeyError(f"docs parameter block for unknown node {node!r}")
         return f"{m.group(1)}{parameter_table(node).markdown()}\n{m.group(3)}"
 
     return BLOCK.sub(block, text)
@@ -53,19 +57,27 @@ def documented_nodes(text: str) -> list[str]:
     return [m.group(2) for m in BLOCK.finditer(text)]
 
 
+def pages() -> list[Path]:
+    """The docs pages that hold parameter tables."""
+    return [p for p in sorted(DOCS.glob("*.md")) if BLOCK.search(p.read_text())]
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--check", action="store_true", help="only check, exit 1 if stale")
     args = parser.parse_args(argv)
-    text = README.read_text()
-    new = render(text)
-    if args.check:
+    stale = []
+    for page in pages():
+        text = page.read_text()
+        new = render(text)
         if new != text:
-            print("README.md parameter tables are stale: run tools/param_docs.py",
-                  file=sys.stderr)
-            return 1
-        return 0
-    README.write_text(new)
+            stale.append(page)
+            if not args.check:
+                page.write_text(new)
+    if args.check and stale:
+        names = ", ".join(str(p.relative_to(DOCS.parent)) for p in stale)
+        print(f"{names}: parameter tables are stale: run tools/param_docs.py", file=sys.stderr)
+        return 1
     return 0
 
 
