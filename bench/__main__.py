@@ -9,14 +9,20 @@ Prints medians over repeats and the ratios between the variants measured in this
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
+import sys
 import time
 from collections.abc import Callable
 from functools import partial
+from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from bench.targets import FINE_4096, TARGETS
+from cdpr_ros import progress
+from cdpr_ros.progress import Progress, Stage
+from cdpr_ros.provenance import command_line, write_results
 
 
 def median_time(fn: Callable[[], object], number: int, repeat: int) -> float:
@@ -69,7 +75,7 @@ def bench_controllers(calls: int) -> list[dict[str, Any]]:
     from cdpr_ros.control.pid import PIDController
     from cdpr_ros.model import kinematics
     from cdpr_ros.model.robot import load_robot
-    from cdpr_ros.policy.controller import PolicyController
+    from cdpr_ros.policy.factory import policy_from_file
 
     robot = load_robot()
     rng = np.random.default_rng(0)
@@ -94,6 +100,7 @@ def bench_controllers(calls: int) -> list[dict[str, Any]]:
             b50, b99 = per_call_us(before, calls)
             entry.update(before_p50_us=b50, before_p99_us=b99, speedup_p50=b50 / p50)
         rows.append(entry)
+        progress.advance(doing=f"{name}: {what}")
 
     pid = load_gains(None, 0.01)
     fast, slow = PIDController(robot, pid), PIDController(robot, pid)
@@ -106,17 +113,17 @@ def bench_controllers(calls: int) -> list[dict[str, Any]]:
             kinematics.distribute_point4 = saved
 
     row("pid", "plain floats (four cables)", lambda: fast.compute(*case(), 0.01), numpy_pid,
-        20.0)
+        TARGETS["pid_p50"].bound)
     model_based = ModelBasedController(robot, load_table(ModelBasedGains, None, 0.1))
     row("model_based", "numpy, the tension line in plain floats",
         lambda: model_based.compute(*case(), 0.1), None, None)
-    for name in ("trpo", "ppo_track", "ppo_residual"):
-        controller = PolicyController.from_file(robot, name)
+    for name in POLICY_ROWS:
+        controller = policy_from_file(robot, name)
         residual = controller.config.base != "none"
         row(name, "residual on model_based" if residual else "kept buffers, plain floats",
             partial(_policy_compute, controller, case),
             None if residual else partial(_policy_numpy, controller, case),
-            None if residual else 15.0)
+            None if residual else TARGETS[f"{name}_p50"].bound)
         obs = controller.observation(*case(), 0.1)
         row(f"{name} network", "its network alone", partial(controller.fast.single, obs),
             partial(controller.fast, obs), None)
@@ -143,6 +150,8 @@ def _no_point_path(*_: object, **__: object) -> None:
 
 
 ENV_SIZES = (1, 64, 512, 4096)
+POLICY_ROWS = ("trpo", "ppo_track", "ppo_residual")
+"""The policies of the controller table (each: its command, then its network alone)."""
 
 
 def bench_env(seconds: float) -> list[dict[str, Any]]:
@@ -163,6 +172,7 @@ def bench_env(seconds: float) -> list[dict[str, Any]]:
         while (elapsed := time.perf_counter() - start) < seconds:
             vec.step(actions[steps % 8])
             steps += 1
+        progress.advance(doing=f"{mode} plant, N = {n}")
         return n * steps / elapsed
 
     rows = []
@@ -191,7 +201,8 @@ def env_markdown(rows: list[dict[str, Any]]) -> str:
     for r in rows:
         numpy_rate = (f"{r['numpy_steps_per_s']:.0f} | x{r['speedup']:.1f}"
                       if "numpy_steps_per_s" in r else "– | –")
-        target = ">= 500000" if (r["plant"], r["n"]) == ("fine", 4096) else "–"
+        target = (f">= {TARGETS['env_fine_4096'].bound:.0f}"
+                  if {"plant": r["plant"], "n": r["n"]} == dict(FINE_4096) else "–")
         lines.append(f"| {r['plant']} | {r['n']} | {r['steps_per_s']:.0f} | {numpy_rate} | "
                      f"{target} |")
     return "\n".join(lines) + "\n"
@@ -231,6 +242,13 @@ def controllers_markdown(rows: list[dict[str, Any]], info: dict[str, Any]) -> st
     return "\n".join(lines) + "\n"
 
 
+def markdown_file(results: dict[str, Any]) -> str:
+    """results/bench.md from its JSON."""
+    return ("# `make bench` (python -m bench)\n\n"
+            + controllers_markdown(results["controllers"], results["machine"]) + "\n"
+            + env_markdown(results["env"]))
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(prog="python -m bench", description=__doc__)
     parser.add_argument("--repeat", type=int, default=7)
@@ -250,11 +268,26 @@ def main() -> int:
     from cdpr_ros.rl.manifest import read_manifest
 
     info = machine()
-    results: dict[str, Any] = {
-        "machine": info,
-        "controllers": bench_controllers(args.calls),
-        "policies": [bench_policy(n, args.repeat) for n in sorted(read_manifest()["policies"])],
-        "env": bench_env(args.env_seconds)}
+    policies = sorted(read_manifest()["policies"])
+    timings = 2 + 2 * len(POLICY_ROWS)  # each a row of bench_controllers
+    stages = [  # weights: about the seconds each takes
+        Stage("controller compute", timings, "timings", weight=timings * args.calls * 3e-5),
+        Stage("policy inference", len(policies), "policies",
+              weight=len(policies) * (3.0 + 0.2 * args.repeat)),
+        Stage("env throughput", 3 * len(ENV_SIZES), "rates",
+              weight=3 * len(ENV_SIZES) * (args.env_seconds + 0.3))]
+    with Progress("python -m bench", stages) as bar:
+        with bar.stage("controller compute"):
+            controllers = bench_controllers(args.calls)
+        with bar.stage("policy inference"):
+            inference = []
+            for name in policies:
+                inference.append(bench_policy(name, args.repeat))
+                bar.advance(doing=name)
+        with bar.stage("env throughput"):
+            env_rates = bench_env(args.env_seconds)
+    results: dict[str, Any] = {"machine": info, "controllers": controllers,
+                               "policies": inference, "env": env_rates}
     print(controllers_markdown(results["controllers"], info))
     print(f"policy inference, one observation (median of {args.repeat}):")
     for r in results["policies"]:
@@ -263,13 +296,8 @@ def main() -> int:
               f"onnxruntime {r['onnxruntime_us']:6.1f} us")
     print(env_markdown(results["env"]))
     if args.out:
-        with open(f"{args.out}.json", "w", encoding="utf-8") as fh:
-            json.dump(results, fh, indent=2)
-            fh.write("\n")
-        with open(f"{args.out}.md", "w", encoding="utf-8") as fh:
-            fh.write("# `make bench` (python -m bench)\n\n"
-                     + controllers_markdown(results["controllers"], info) + "\n"
-                     + env_markdown(results["env"]))
+        write_results(Path(f"{args.out}.json"), results, markdown_file,
+                      command_line("python -m bench", sys.argv[1:]))
         print(f"wrote {args.out}.json and {args.out}.md")
     if args.no_round_trip:
         return 0

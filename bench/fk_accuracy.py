@@ -15,8 +15,8 @@ estimator's velocity lag / noise, written to ``results/forward_kinematics.json``
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
+import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -28,6 +28,7 @@ from cdpr_ros.estimation.state_estimator import EstimatorConfig, StateEstimator
 from cdpr_ros.model.forward_kinematics import ForwardKinematics
 from cdpr_ros.model.kinematics import cable_lengths, jacobian, sample_feasible
 from cdpr_ros.model.robot import RobotDescription, load_robot
+from cdpr_ros.provenance import command_line, write_results
 
 
 def scipy_forward_kinematics(anchors: np.ndarray, lengths: np.ndarray,
@@ -238,8 +239,8 @@ def main() -> int:
     parser.add_argument("--repeat", type=int, default=7)
     parser.add_argument("--out", type=Path, default=RESULTS)
     args = parser.parse_args()
-    results = run(args.points, args.seed, args.repeat)
-    args.out.write_text(json.dumps(results, indent=2) + "\n")
+    results = write_results(args.out, run(args.points, args.seed, args.repeat),
+                            command=command_line("python -m bench.fk_accuracy", sys.argv[1:]))
     acc, tim = results["accuracy"], results["timing"]
     for name, row in acc.items():
         print(f"{name:18s} rms {row['rms_m'] * 1e6:9.3f} um  p95 {row['p95_m'] * 1e6:9.3f} um  "

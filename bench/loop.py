@@ -29,6 +29,8 @@ from typing import Any
 import numpy as np
 
 from bench.graph_env import ROOT, cpu_seconds, isolated_env
+from cdpr_ros.progress import Progress, Stage
+from cdpr_ros.provenance import command_line, write_results
 
 RATES = (100.0, 500.0, 1000.0)
 START = [0.5, 0.0, 1.0]
@@ -87,7 +89,7 @@ def run_product(rate: float, duration: float, env: dict[str, str], variant: str,
     of a sleep (a load beside the loop: ``bench.recorder``)."""
     controller, trigger, executor, extras = parse_variant(variant)
     env = {**env, "CDPR_EXECUTOR": executor}
-    from cdpr_msgs.msg import CableForces, EndEffectorState  # type: ignore[import-untyped]
+    from cdpr_msgs.msg import CableForces, EndEffectorState
     from rclpy.serialization import deserialize_message
 
     from cdpr_ros.orchestration.graph import Graph, GraphClient, NodeProcess, composed, wait_until
@@ -203,8 +205,7 @@ def markdown(result: dict[str, Any]) -> str:
     lines = [f"Closed loop at each rate, {result['duration_s']:g} s each"
              + (f", median of {runs} runs (each repeat: the bare baseline, then every variant; "
                 "the ratios are each run's against its repeat's baseline)" if runs > 1 else "")
-             + f", {info['cpu']}, "
-             f"{info['cpu']}, {info['cores']} cores (the normal scheduler for every process). "
+             + f", {info['cpu']}, {info['cores']} cores (the normal scheduler for every process). "
              "Latency: a command's reception - the stamp of the state it answers.", "",
              "The state column: the state's reception here - its stamp (the sim's own delay "
              "and one hop; the ping's, stamped as it is sent, is the hop alone). CPU: the "
@@ -233,6 +234,11 @@ def markdown(result: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def markdown_file(result: dict[str, Any]) -> str:
+    """``results/loop.md`` (or another ``--out``'s) from its JSON: the command, then the table."""
+    return f"# `{result['provenance']['command']}`\n\n" + markdown(result)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m bench.loop", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -258,26 +264,31 @@ def main(argv: list[str] | None = None) -> int:
     workdir = Path(tempfile.mkdtemp(prefix="cdpr-loop-"))
     result: dict[str, Any] = {"machine": machine(), "duration_s": args.duration,
                               "repeat": args.repeat, "rates": []}
-    for rate in args.rates:
-        bares: list[dict[str, Any]] = []
-        runs: dict[str, list[dict[str, Any]]] = {v: [] for v in args.variants}
-        for rep in range(args.repeat):  # each repeat: the baseline, then every variant
-            print(f"{rate:g} Hz, run {rep + 1} of {args.repeat}: bare ping-pong ...", flush=True)
-            bares.append(run_pingpong(rate, args.duration, env))
-            for variant in args.variants:
-                print(f"{rate:g} Hz, run {rep + 1} of {args.repeat}: {variant} ...", flush=True)
-                run = run_product(rate, args.duration, env, variant, workdir)
-                run["over_bare_p50"] = run["p50_ms"] / bares[-1]["p50_ms"]
-                run["over_bare_p99"] = run["p99_ms"] / bares[-1]["p99_ms"]
-                runs[variant].append(run)
-        result["rates"].append({"rate_hz": rate, "bare": median_run(bares),
-                                "product": {v: median_run(r) for v, r in runs.items()}})
+    per_rate = args.repeat * (1 + len(args.variants))  # the baseline and each variant
+    stages = [Stage(f"{rate:g} Hz", per_rate, "runs") for rate in args.rates]
+    with Progress("python -m bench.loop", stages) as bar:
+        for rate in args.rates:
+            bar.switch(f"{rate:g} Hz")
+            bares: list[dict[str, Any]] = []
+            runs: dict[str, list[dict[str, Any]]] = {v: [] for v in args.variants}
+            for rep in range(args.repeat):  # each repeat: the baseline, then every variant
+                bar.update(doing=f"run {rep + 1} of {args.repeat}: bare ping-pong")
+                bares.append(run_pingpong(rate, args.duration, env))
+                bar.advance()
+                for variant in args.variants:
+                    bar.update(doing=f"run {rep + 1} of {args.repeat}: {variant}")
+                    run = run_product(rate, args.duration, env, variant, workdir)
+                    run["over_bare_p50"] = run["p50_ms"] / bares[-1]["p50_ms"]
+                    run["over_bare_p99"] = run["p99_ms"] / bares[-1]["p99_ms"]
+                    runs[variant].append(run)
+                    bar.advance()
+            result["rates"].append({"rate_hz": rate, "bare": median_run(bares),
+                                    "product": {v: median_run(r) for v, r in runs.items()}})
     text = markdown(result)
     print(text)
     if args.out:
-        Path(f"{args.out}.json").write_text(json.dumps(result, indent=2) + "\n")
-        command = " ".join(["python -m bench.loop", *(sys.argv[1:] if argv is None else argv)])
-        Path(f"{args.out}.md").write_text(f"# `{command}`\n\n" + text)
+        write_results(Path(f"{args.out}.json"), result, markdown_file,
+                      command_line("python -m bench.loop", sys.argv[1:] if argv is None else argv))
         print(f"wrote {args.out}.json and {args.out}.md")
     return 0
 

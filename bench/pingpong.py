@@ -18,7 +18,7 @@ import sys
 import time
 
 import rclpy
-from cdpr_msgs.msg import CableForces, EndEffectorState  # type: ignore[import-untyped]
+from cdpr_msgs.msg import CableForces, EndEffectorState
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
 from cdpr_ros.ros.contract import COMMAND_QOS, COMMAND_TOPIC, STATE_QOS, STATE_TOPIC

@@ -25,6 +25,8 @@ from pathlib import Path
 from typing import Any
 
 from bench.graph_env import ROOT, isolated_env
+from cdpr_ros.progress import Progress, Stage
+from cdpr_ros.provenance import command_line, write_results
 
 FLOOD_TOPIC = "/bench/flood"
 RATES = (2_000.0, 5_000.0, 10_000.0, 20_000.0, 50_000.0)
@@ -34,7 +36,7 @@ def publish(rate: float, duration: float, name: str) -> int:
     """One flood publisher: waits for a subscriber, publishes ``rate`` msg/s for ``duration``
     s in 1 ms batches, then waits for the acknowledgements; prints one JSON line."""
     import rclpy
-    from cdpr_msgs.msg import EndEffectorState  # type: ignore[import-untyped]
+    from cdpr_msgs.msg import EndEffectorState
 
     from cdpr_ros.ros.contract import STATE_QOS
 
@@ -152,6 +154,11 @@ def markdown(result: dict[str, Any]) -> str:
     return "\n".join(lines).rstrip() + "\n"
 
 
+def markdown_file(result: dict[str, Any]) -> str:
+    """``results/recorder.md`` from its JSON."""
+    return f"# `{result['provenance']['command']}`\n\n" + markdown(result)
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv[:1] == ["publish"]:
@@ -182,24 +189,28 @@ def main(argv: list[str] | None = None) -> int:
                                            "FASTDDS_DEFAULT_PROFILES_FILE",
                                            "ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID")})
     workdir = Path(tempfile.mkdtemp(prefix="cdpr-recorder-"))
-    print("the loop alone ...", flush=True)
-    alone = run_product(1000.0, args.duration, env, args.variant, workdir)
-    alone.pop("bag")
-    result: dict[str, Any] = {"machine": machine(), "variant": args.variant,
-                              "publishers": args.publishers, "duration_s": args.duration,
-                              "loop_alone": alone, "rates": [], "alone": []}
-    for rate in args.rates:
-        print(f"flood {rate:.0f} msg/s ...", flush=True)
-        result["rates"].append(run_rate(rate, args.publishers, args.duration, env,
-                                        args.variant, workdir))
-        print(f"flood {rate:.0f} msg/s, the recorder alone ...", flush=True)
-        result["alone"].append(run_rate(rate, args.publishers, args.duration, env, None,
-                                        workdir))
+    stages = [Stage("the loop alone", 1, "runs"),
+              *(Stage(f"flood {rate:.0f} msg/s", 2, "runs") for rate in args.rates)]
+    with Progress("python -m bench.recorder", stages) as bar:
+        bar.switch("the loop alone")
+        alone = run_product(1000.0, args.duration, env, args.variant, workdir)
+        alone.pop("bag")
+        result: dict[str, Any] = {"machine": machine(), "variant": args.variant,
+                                  "publishers": args.publishers, "duration_s": args.duration,
+                                  "loop_alone": alone, "rates": [], "alone": []}
+        for rate in args.rates:
+            bar.switch(f"flood {rate:.0f} msg/s")
+            bar.update(doing="beside the loop")
+            result["rates"].append(run_rate(rate, args.publishers, args.duration, env,
+                                            args.variant, workdir))
+            bar.advance(doing="the recorder alone")
+            result["alone"].append(run_rate(rate, args.publishers, args.duration, env, None,
+                                            workdir))
     text = markdown(result)
     print(text)
     if args.out:
-        Path(f"{args.out}.json").write_text(json.dumps(result, indent=2) + "\n")
-        Path(f"{args.out}.md").write_text("# `python -m bench.recorder`\n\n" + text)
+        write_results(Path(f"{args.out}.json"), result, markdown_file,
+                      command_line("python -m bench.recorder", argv))
         print(f"wrote {args.out}.json and {args.out}.md")
     return 0
 

@@ -8,7 +8,8 @@ Each node runs at its :data:`PRIORITIES` ``thread_priority`` (SCHED_FIFO, as ros
 its control loop; ``--no-realtime``: all on the normal scheduler, which on this 2-core machine
 loses states and commands whenever other work takes the CPU for more than a period).
 After a warm-up the run lasts ``--duration`` s (default 600) and writes ``results/soak.json``
-and the soak section of ``results/reliability.md``; the exit status is 1 if a target is missed.
+and rewrites ``results/reliability.md`` (``tools/reliability_report.py``); the exit status is 1
+if a target is missed.
 
 How each figure is counted:
 
@@ -53,9 +54,19 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from bench.graph_env import cpu_seconds, isolated_env, machine_ticks, rss_bytes
+from bench.soak_figures import (
+    counter,
+    latest_status,
+    read_bag,
+    stamps_ns,
+    stream_figures,
+    summary_lines,
+    tracking,
+)
+from cdpr_ros import progress
+from cdpr_ros.progress import Progress, Stage
+from cdpr_ros.provenance import command_line, write_results
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "results" / "soak.json"
@@ -67,117 +78,12 @@ CIRCLE_PERIOD_S = 10.0  # one circle; it is restarted as soon as it ends (2 s ra
 TOPICS = ["/cdpr/state", "/cdpr/cable_forces", "/cdpr/setpoint"]
 SAMPLE_EVERY_S = 5.0  # RSS / liveness samples during the run
 TARGETS = {"lost_commands": 0, "rate_fraction": 0.995, "rss_growth": 0.05}
-LATE = 1.5  # an interval longer than this many nominal periods is a gap
 SIM = "cdpr/sim_node"
 PID = "cdpr/pid_controller"
 PRIORITIES = {"sim_node": 60, "pid_controller": 55, "bag_recorder": 50,
               "trajectory_publisher": 45}
 """thread_priority (SCHED_FIFO) of each node, the robot's loop highest (ros2_control runs its
 loop at 50); ``--no-realtime`` runs every node on the normal scheduler."""
-
-
-# ------------------------------------------------------------------------ environment
-
-
-# ------------------------------------------------------------------------ /proc readings
-
-
-
-
-
-
-# ------------------------------------------------------------------------ diagnostics
-def latest_status(diags: list[tuple[float, Any]], name: str,
-                  before: float = float("inf")) -> tuple[float, dict[str, str]] | None:
-    """(receive time, values) of the newest status ``name`` received before ``before``."""
-    for t, msg in reversed(list(diags)):
-        if t >= before:
-            continue
-        for status in msg.status:
-            if status.name == name:
-                return t, {kv.key: kv.value for kv in status.values}
-    return None
-
-
-def counter(values: dict[str, str] | None, key: str) -> int:
-    if values is None or key not in values:
-        raise RuntimeError(f"no {key!r} in the diagnostics {values}")
-    return int(values[key])
-
-
-# ------------------------------------------------------------------------ the bag
-def read_bag(path: Path) -> tuple[dict[str, list[Any]], dict[str, np.ndarray]]:
-    """Every message of TOPICS in the bag, deserialised, and the recorder's receive times
-    (ns), per topic in storage order."""
-    from cdpr_msgs.msg import (  # type: ignore[import-untyped]
-        CableForces,
-        EndEffectorState,
-        TrajectorySetpoint,
-    )
-    from rclpy.serialization import deserialize_message
-
-    from cdpr_ros.bags import BagReader
-
-    types = {"/cdpr/state": EndEffectorState, "/cdpr/cable_forces": CableForces,
-             "/cdpr/setpoint": TrajectorySetpoint}
-    out: dict[str, list[Any]] = {t: [] for t in types}
-    received: dict[str, list[int]] = {t: [] for t in types}
-    with BagReader(path) as bag:
-        for conn, stamp, raw in bag.messages():
-            if conn.topic in types:
-                out[conn.topic].append(deserialize_message(raw, types[conn.topic]))
-                received[conn.topic].append(stamp)
-    return out, {t: np.array(v, dtype=np.int64) for t, v in received.items()}
-
-
-def stamps_ns(msgs: list[Any]) -> np.ndarray:
-    from cdpr_ros.ros.conversions import stamp_to_ns
-
-    return np.array([stamp_to_ns(m.header.stamp) for m in msgs], dtype=np.int64)
-
-
-def stream_figures(stamps: np.ndarray, t0: int, t1: int, rate: float) -> dict[str, Any]:
-    """Rate and gaps of one stream over the stamp window [t0, t1) (ns)."""
-    inside = np.sort(stamps[(stamps >= t0) & (stamps < t1)])
-    span = (t1 - t0) * 1e-9
-    achieved = len(inside) / span
-    intervals = np.diff(inside) * 1e-9
-    period = 1.0 / rate
-    late = intervals[intervals > LATE * period]
-    return {"messages": int(len(inside)), "achieved_hz": achieved, "nominal_hz": rate,
-            "fraction": achieved / rate, "gaps": int(len(late)),
-            "missing_periods_in_gaps": int(np.sum(np.round(late / period) - 1)),
-            "interval_p99_ms": float(np.percentile(intervals, 99) * 1e3) if len(intervals)
-            else None,
-            "interval_max_ms": float(intervals.max() * 1e3) if len(intervals) else None}
-
-
-def tracking(states: list[Any], setpoints: list[Any], t0: int, t1: int) -> dict[str, float]:
-    """RMS and max distance (m) of the states stamped in [t0, t1) from the reference at their
-    stamps."""
-    from cdpr_ros.reference.setpoints import StampedSetpoint
-    from cdpr_ros.ros.conversions import xyz
-
-    sp_stamps = stamps_ns(setpoints)
-    order = np.argsort(sp_stamps, kind="stable")
-    sp_stamps = sp_stamps[order]
-    sps = [setpoints[i] for i in order]
-    errors = []
-    for msg, stamp in zip(states, stamps_ns(states), strict=True):
-        if not t0 <= stamp < t1:
-            continue
-        i = int(np.searchsorted(sp_stamps, stamp, side="right")) - 1
-        if i < 0:
-            continue
-        sp = sps[i]
-        ref = StampedSetpoint(int(sp_stamps[i]), xyz(sp.position), xyz(sp.velocity),
-                              xyz(sp.acceleration), bool(sp.final)).at(int(stamp))
-        errors.append(float(np.linalg.norm(xyz(msg.position) - ref.position)))
-    if not errors:
-        return {"rms_m": float("nan"), "max_m": float("nan"), "states": 0}
-    err = np.array(errors)
-    return {"rms_m": float(np.sqrt(np.mean(err**2))), "max_m": float(err.max()),
-            "states": len(errors)}
 
 
 # ------------------------------------------------------------------------ the run
@@ -219,7 +125,7 @@ def run_soak(duration: float, *, env: dict[str, str] | None = None,
     process's rclpy must already run in the same one). ``realtime``: each node at its
     :data:`PRIORITIES` thread_priority, else all on the normal scheduler."""
     from cdpr_msgs.msg import CableForces, EndEffectorState, TrajectorySetpoint
-    from diagnostic_msgs.msg import DiagnosticArray  # type: ignore[import-untyped]
+    from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
     from cdpr_ros.bags.info import summarize
@@ -271,6 +177,7 @@ def run_soak(duration: float, *, env: dict[str, str] | None = None,
                 client.destroy_publisher(pub)
             next_restart = time.monotonic() + restart_every
             log(f"warm-up {warmup:g} s")
+            progress.switch("warm-up")
             time.sleep(warmup)
             counting = time.monotonic()
             wait_until(lambda: (s := latest_status(diags, SIM)) is not None and s[0] > counting
@@ -288,10 +195,12 @@ def run_soak(duration: float, *, env: dict[str, str] | None = None,
             sim_start = latest_status(diags, SIM)
             samples: list[dict[str, Any]] = []
             log(f"soak {duration:g} s at {RATE_HZ:g} Hz ...")
+            progress.switch("soak")
             end = start_mono + duration
             next_sample = start_mono + SAMPLE_EVERY_S
             while (now := time.monotonic()) < end:
                 graph.check_running()
+                progress.update(completed=round(now - start_mono))
                 if now >= next_restart:  # the circle again, from where it ended
                     client.trigger("/trajectory_publisher/restart")
                     next_restart += restart_every
@@ -301,6 +210,7 @@ def run_soak(duration: float, *, env: dict[str, str] | None = None,
                     next_sample += SAMPLE_EVERY_S
                 time.sleep(min(0.2, max(end - now, 0.0)))
             end_mono, end_ns = time.monotonic(), time.time_ns()
+            progress.switch("figures")
             rss_end = {n: rss_bytes(pid) for n, pid in pids.items()}
             cpu_end = {n: cpu_seconds(pid) for n, pid in pids.items()}
             own1 = cpu_seconds(os.getpid())
@@ -409,62 +319,15 @@ def run_soak(duration: float, *, env: dict[str, str] | None = None,
 
 
 # ------------------------------------------------------------------------ report
-def summary_lines(r: dict[str, Any]) -> list[str]:
-    c, s, k, tr = r["commands"], r["state_stream"], r["command_stream"], r["tracking"]
-    lines = [
-        f"duration {r['duration_s']:.0f} s at {r['nominal_rate_hz']:g} Hz, "
-        f"{r['machine']['cpu_count']} CPUs, busy {r['machine']['busy_fraction']:.0%} (this "
-        f"graph {sum(r['cpu_cores'].values()):.2f} cores, other work "
-        f"{r['machine']['other_cores']:.2f})",
-        "thread_priority (SCHED_FIFO): " + (
-            ", ".join(f"{n} {p}" for n, p in prio.items()) if isinstance(
-                prio := r["graph"].get("thread_priority", "not set"), dict) else str(prio)),
-        f"commands over the window: sent {c['sent']}, applied {c['applied']}, lost "
-        f"{c['lost']}, duplicated {c['duplicated']}, uncounted {c['uncounted']}, rejected "
-        f"{c['rejected']}"
-        + "".join(f", {k} {v}" for k, v in c["rejected_by_reason"].items() if v)
-        + "; whole run: "
-        f"controller sent {c['sent_whole_run_by_controller']}, recorded "
-        f"{c['recorded_whole_run']}",
-        f"state rate {s['achieved_hz']:.2f} Hz ({s['fraction']:.2%}), gaps {s['gaps']}, "
-        f"interval max {s['interval_max_ms']:.1f} ms",
-        f"command rate {k['achieved_hz']:.2f} Hz ({k['fraction']:.2%}), gaps {k['gaps']}, "
-        f"interval max {k['interval_max_ms']:.1f} ms",
-        f"sim over the window: gaps {r['sim_window']['gaps']}, watchdog trips "
-        f"{r['sim_window']['watchdog_trips']}",
-        f"tracking RMS {tr['rms_m'] * 1e3:.2f} mm, max {tr['max_m'] * 1e3:.2f} mm",
-        "RSS growth: " + ", ".join(f"{n} {v['start_mb']:.1f}->{v['end_mb']:.1f} MB "
-                                   f"({v['growth']:+.1%})" for n, v in r["rss"].items()),
-        "CPU (cores): " + ", ".join(f"{n} {v:.2f}" for n, v in r["cpu_cores"].items()),
-    ]
-    for name, t in r["targets"].items():
-        value = "n/a" if t["value"] is None else f"{t['value']:.4g}"
-        lines.append(f"target {name}: {value} {'PASS' if t['pass'] else 'FAIL'}")
-    return lines
+def write_report(path: Path, soak_json: Path) -> bool:
+    """Rewrite ``path`` (results/reliability.md) with ``tools/reliability_report.py``, from the
+    reliability tests' JSON and ``soak_json``; False if ``soak_json`` is not results/soak.json,
+    whose figures the page quotes."""
+    from tools.reliability_report import SOAK, write
 
-
-START_MARK = "<!-- soak: written by python -m bench.soak -->"
-END_MARK = "<!-- end soak -->"
-
-
-def write_report_section(path: Path, r: dict[str, Any], date: str) -> bool:
-    """Replace the soak section of ``path`` between its markers (``date``: of the run); False
-    if it has none."""
-    if not path.is_file():
+    if soak_json.resolve() != SOAK.resolve():
         return False
-    text = path.read_text()
-    if START_MARK not in text or END_MARK not in text:
-        return False
-    body = [START_MARK, "",
-            f"`make soak` (`{r['command']}`), {date}; figures from "
-            "`results/soak.json`:", ""]
-    body += [f"- {line}" for line in summary_lines(r)]
-    missed = [n for n, t in r["targets"].items() if not t["pass"]]
-    overall = "targets missed: " + ", ".join(missed) + "." if missed else "every target met."
-    body += ["", f"Overall: {overall}", "", END_MARK]
-    head, rest = text.split(START_MARK, 1)
-    tail = rest.split(END_MARK, 1)[1]
-    path.write_text(head + "\n".join(body) + tail)
+    write(path)
     return True
 
 
@@ -477,7 +340,7 @@ def main(argv: list[str] | None = None) -> int:
                         help="every node on the normal scheduler (default: PRIORITIES)")
     parser.add_argument("--out", type=Path, default=RESULTS, help="the JSON to write")
     parser.add_argument("--report", default=str(REPORT),
-                        help="Markdown whose soak section is rewritten ('' = none)")
+                        help="the reliability page to rewrite ('' = none)")
     parser.add_argument("--keep", type=Path, help="keep the bag and node logs here")
     parser.add_argument("--from-json", type=Path,
                         help="no run: print and report the figures of this soak.json")
@@ -486,9 +349,8 @@ def main(argv: list[str] | None = None) -> int:
         result = json.loads(args.from_json.read_text())
         for line in summary_lines(result):
             print(line)
-        date = time.strftime("%Y-%m-%d", time.localtime(args.from_json.stat().st_mtime))
-        if args.report and write_report_section(Path(args.report), result, date):
-            print(f"updated the soak section of {args.report}")
+        if args.report and write_report(Path(args.report), args.from_json):
+            print(f"rewrote {args.report}")
         return 0 if result["pass"] else 1
     if args.duration <= 0 or args.warmup < 0:
         parser.error("--duration must be > 0 and --warmup >= 0")
@@ -496,16 +358,21 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.update(env)  # this process's rclpy (the observer) in the same domain
     if args.keep is not None:
         args.keep.mkdir(parents=True, exist_ok=False)
-    result = run_soak(args.duration, env=env, workdir=args.keep, warmup=args.warmup,
-                      realtime=not args.no_realtime)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2) + "\n")
+    stages = [Stage("start", 1, "graphs", weight=20.0),  # weights: about their seconds
+              Stage("warm-up", args.warmup, "s"), Stage("soak", args.duration, "s"),
+              Stage("figures", 1, "bags", weight=10.0 + args.duration / 30.0)]
+    with Progress("python -m bench.soak", stages):
+        progress.switch("start")
+        result = run_soak(args.duration, env=env, workdir=args.keep, warmup=args.warmup,
+                          realtime=not args.no_realtime,
+                          log=lambda text: progress.update(doing=text))
+    result = write_results(args.out, result, command=command_line(
+        "python -m bench.soak", sys.argv[1:] if argv is None else argv))
     for line in summary_lines(result):
         print(line)
     print(f"wrote {args.out}")
-    if args.report and write_report_section(Path(args.report), result,
-                                            time.strftime("%Y-%m-%d")):
-        print(f"updated the soak section of {args.report}")
+    if args.report and write_report(Path(args.report), args.out):
+        print(f"rewrote {args.report}")
     return 0 if result["pass"] else 1
 
 

@@ -13,7 +13,6 @@ random actions for as many steps, in the same run.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import tempfile
 import time
@@ -23,6 +22,8 @@ from typing import Any
 import numpy as np
 
 from bench.graph_env import ROOT
+from cdpr_ros.progress import Progress, Stage
+from cdpr_ros.provenance import command_line, write_results
 
 
 def timed(obj: Any, name: str, totals: dict[str, float], key: str) -> None:
@@ -101,6 +102,12 @@ def markdown(rows: list[dict[str, Any]], info: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def markdown_file(data: dict[str, Any]) -> str:
+    """``results/training_speed.md`` from its JSON."""
+    return (f"# `{data['provenance']['command']}`\n\n"
+            + markdown(data["algos"], data["machine"]))
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m bench.training", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -115,13 +122,20 @@ def main(argv: list[str] | None = None) -> int:
     from bench.__main__ import machine
 
     info = machine()
-    rows = [bench_algo(a, args.rollouts) for a in args.algos]
+    rows = []
+    with Progress("python -m bench.training",
+                  [Stage(a, 1, "runs") for a in args.algos]) as bar:
+        for algo in args.algos:
+            with bar.stage(algo):
+                bar.update(doing=f"{args.rollouts} rollouts, then the env alone")
+                rows.append(bench_algo(algo, args.rollouts))
+                bar.advance()
     text = markdown(rows, info)
     print(text)
     if args.out:
-        Path(f"{args.out}.json").write_text(json.dumps({"machine": info, "algos": rows},
-                                                       indent=2) + "\n")
-        Path(f"{args.out}.md").write_text("# `python -m bench.training`\n\n" + text)
+        write_results(Path(f"{args.out}.json"), {"machine": info, "algos": rows}, markdown_file,
+                      command_line("python -m bench.training",
+                                   sys.argv[1:] if argv is None else argv))
         print(f"wrote {args.out}.json and {args.out}.md")
     return 0
 

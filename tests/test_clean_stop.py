@@ -14,6 +14,7 @@ of this test.
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -31,7 +32,7 @@ from _install_helpers import console_scripts
 from test_servo_driver import START, transition
 
 from cdpr_ros.bags import BagReader, BagWriter, MessageDefinitions, TopicSpec
-from cdpr_ros.hardware.dynamixel_bus import ADDR_TORQUE_ENABLE
+from cdpr_ros.hardware.dynamixel_table import ADDR_TORQUE_ENABLE
 from cdpr_ros.orchestration.graph import GraphClient, NodeProcess, executable
 
 pytestmark = pytest.mark.ros
@@ -391,6 +392,8 @@ def start_cli(exe: str, sig: signal.Signals, tmp: Path, env: dict[str, str]) -> 
         args = ["reindex", str(bag)]
     elif exe == "cdpr-eval":
         args = ["sweep", "--controllers", "pid", "--out", str(tmp / tag)]
+        # its progress bar drawn into the log as on a terminal, where the runs done show
+        env = dict(env, TTY_COMPATIBLE="1", COLUMNS="200")
     else:
         args = ["--algo", "ppo", "--n-envs", "128", "--steps", "100000000", "--no-finetune",
                 "--no-progress", "--out", str(tmp / f"{tag}_policies"),
@@ -413,8 +416,8 @@ def working(run: Run, tmp: Path) -> bool:
     tag = f"{run.exe}_{run.sig.name.lower()}"
     if run.exe == "cdpr-bag":
         return any(name.endswith(".mcap") for name in open_files(run.popen.pid))
-    if run.exe == "cdpr-eval":
-        return "== sweep" in run.log.read_text() if run.log else False
+    if run.exe == "cdpr-eval":  # a run of the sweep done: its stage bar's count above 0
+        return bool(run.log and re.search(r" [1-9]\d*/\d+ runs", run.log.read_text()))
     monitor = tmp / f"{tag}_log" / "monitor_main.monitor.csv"
     return monitor.is_file() and len(monitor.read_text().splitlines()) > 2
 

@@ -12,6 +12,7 @@ import time
 import uuid
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 pytestmark = pytest.mark.ros
@@ -58,18 +59,32 @@ def sim_demo(tmp_path_factory, _ros_isolation):
     return out, text, summary, tag
 
 
+DEMO_RMS_M = 0.01
+"""Each segment's timed RMS at 10 Hz, on either robot side. Offline (no latency) the segments
+score 0.61 / 0.63 / 0.92 mm (PID circle, ppo_residual circle, PID spiral 2 at the demo's
+periods). Real time adds lateness: the robot counts a gap only when commands arrive more than
+1.5 periods apart, so a run without gaps may still have commands up to ~50 ms late, and
+offline with every command U(0, 50 ms) late the segments score 2.7-6.2 / 3.7-10.8 /
+2.5-4.6 mm (seeds 0-2). Measured, 3 runs under load (load average 10-30 on 2 cores): sim
+0.69-1.37 / 0.53-7.26 / 1.38-5.06 mm, servo 0.83-3.07 / 0.53-0.56 / 1.40-6.17 mm (7.26 mm with
+no gap: late commands, as above; 6.17 mm with 7 gaps). 10 mm: the late-command bound; a tighter
+one fails a correct demo on a loaded machine (the 5 mm before it failed a CI run: 5.4 mm)."""
+
+
 def check_segments(summary: dict, out: str) -> None:
     segments = summary["segments"]
+    for seg in segments:
+        print(f"{summary['robot_side']}: {seg['controller']} {seg['trajectory']} "
+              f"RMS {seg['rms_m'] * 1e3:.3f} mm, {seg['gaps']} gaps")
     assert [(s["controller"], s["trajectory"]) for s in segments] == [
         ("pid", "circle"), ("ppo_residual", "circle"), ("pid", "spiral2")]
     for seg in segments:
         assert seg["control_rate_hz"] == 10.0
-        # at most one gap: a 2-core CI machine starved the robot side once (1 gap in 97)
+        # at most one gap: a 2-core CI machine starved the robot side once (1 gap in 97), and
+        # so did this one once in 3 runs at load average 11 (7 gaps once at load 30)
         assert seg["commands"] > 0 and seg["gaps"] <= 1
         assert seg["sources"] == [seg["controller"]], out  # only the active controller drove it
-    assert segments[0]["rms_m"] < 0.01  # PID tracks the circle within millimetres (typ. 0.6,
-    # 5.4 once in a full CI run on 2 cores)
-    assert segments[1]["rms_m"] < 0.01  # and so does the residual policy
+        assert seg["rms_m"] < DEMO_RMS_M, seg
     robot = summary["robot"]
     invalid = {k: v for k, v in robot.items()
                if k.startswith("rejected_") and k != "rejected_stale" and v != "0"}
@@ -92,40 +107,48 @@ def test_demo_runs_and_reports(sim_demo):
     check_bag(run, summary, out)
 
 
-SERVO_TOLERANCE_M = 0.005
+SERVO_TOLERANCE_M = 0.002
 """The servo side (servo_driver over the simulated bus, 12-bit encoders, + state_estimator)
-tracks each segment within this RMS of the sim_node graph: the estimate from quantised lengths,
-the filtered velocity and one more DDS hop are what the controllers see (measured: up to
-2.7 mm apart, PID circle 0.83 against 3.57 mm, in a full CI run on 2 cores)."""
+tracks like the sim_node graph: the median over the three segments of |servo RMS - sim RMS|
+is within this. What the servo side itself adds (the estimate from quantised lengths, the
+filtered velocity, one more DDS hop) was 0.02-0.24 mm on the segments that neither run had
+starved, and a servo side that is off is off on every segment. Load (late commands, see
+DEMO_RMS_M) moves single segments of either run by millimetres: measured, 3 runs at load
+average 10-30, per segment 0.02-6.70 mm apart, the median 0.12, 1.70 and 0.24 mm (1.70: two
+segments starved in one run); CI once 2.7 mm on one segment. 2 mm, as before that CI run,
+on the median instead of on every segment and without a second run."""
+
+
+def servo_apart(sim: dict, servo: dict) -> tuple[float, list[str]]:
+    """The median over the segments of |servo RMS - sim RMS| (m), and a line per segment."""
+    lines, diffs = [], []
+    for s, v in zip(sim["segments"], servo["segments"], strict=True):
+        diffs.append(abs(v["rms_m"] - s["rms_m"]))
+        lines.append(f"{s['controller']} {s['trajectory']}: sim {s['rms_m'] * 1e3:.2f} mm, "
+                     f"servo {v['rms_m'] * 1e3:.2f} mm")
+    return float(np.median(diffs)), lines
+
+
+def test_servo_apart_takes_the_median():
+    def summary(*rms: float) -> dict:
+        return {"segments": [{"controller": "pid", "trajectory": "circle", "rms_m": r}
+                             for r in rms]}
+
+    sim = summary(0.0007, 0.0005, 0.0014)
+    assert servo_apart(sim, summary(0.0009, 0.0072, 0.0015))[0] == pytest.approx(0.0002)
+    assert servo_apart(sim, summary(0.0037, 0.0035, 0.0044))[0] > SERVO_TOLERANCE_M  # all off
 
 
 def test_servo_side_tracks_like_the_sim(sim_demo, tmp_path, ros_env):
     """Same controllers, same configs (demo.yaml): only the robot side differs."""
     _, _, sim, _ = sim_demo
-
-    def apart(servo: dict) -> list[str]:
-        """The segments whose RMS differs from the sim's by the tolerance or more."""
-        far = []
-        for s, v in zip(sim["segments"], servo["segments"], strict=True):
-            print(f"{s['controller']:>10} {s['trajectory']:<8} sim {s['rms_m'] * 1e3:.2f} mm, "
-                  f"servo {v['rms_m'] * 1e3:.2f} mm")
-            if abs(v["rms_m"] - s["rms_m"]) >= SERVO_TOLERANCE_M:
-                far.append(f"{s['controller']} {s['trajectory']}: sim {s['rms_m']:.4f} m, "
-                           f"servo {v['rms_m']:.4f} m")
-        return far
-
     out, servo, tag = run_demo(tmp_path / "run", ros_env, 40.0, "servo")
+    median, lines = servo_apart(sim, servo)
+    print("\n".join(lines) + f"\nmedian {median * 1e3:.2f} mm apart")
     check_segments(servo, out)
     assert servo["robot_side"] == "servo"
     assert processes_tagged(tag) == []
-    if far := apart(servo):
-        # measured once more: a full CI run on 2 cores once starved the five-process servo
-        # side through one circle (7.0 against 0.74 mm); a servo side that is off fails both
-        print(f"servo side apart from the sim ({far}); running it once more")
-        out, servo, tag = run_demo(tmp_path / "again", ros_env, 40.0, "servo")
-        check_segments(servo, out)
-        assert not (far := apart(servo)), far
-        assert processes_tagged(tag) == []
+    assert median <= SERVO_TOLERANCE_M, lines
 
 
 def check_bag(run: Path, summary: dict, out: str) -> None:

@@ -14,14 +14,13 @@ from _dynamixel_emulator import PING, READ, SYNC_READ, SYNC_WRITE, WRITE, Dynami
 
 from cdpr_ros.hardware import timing
 from cdpr_ros.hardware.drum import Drum
-from cdpr_ros.hardware.dynamixel_bus import (
+from cdpr_ros.hardware.dynamixel_bus import DynamixelBus
+from cdpr_ros.hardware.dynamixel_config import DynamixelConfig, load_config
+from cdpr_ros.hardware.dynamixel_table import (
     CURRENT_UNIT,
     MODE_CURRENT,
     MODE_CURRENT_BASED_POSITION,
     MODELS,
-    DynamixelBus,
-    DynamixelConfig,
-    load_config,
 )
 from cdpr_ros.hardware.servo import Fault, ServoBusError
 
@@ -265,12 +264,12 @@ def test_config_errors_name_the_file_and_field(tmp_path, text, match):
         load_config(tmp_path / "nope.yaml")
 
 
-# -- the README's timing figures -----------------------------------------------------------
+# -- the docs' timing figures -------------------------------------------------------------
 
 def test_timing_results_are_current_and_quoted_by_the_readme():
-    rows = json.loads((REPO / "results" / "servo_bus_timing.json").read_text())
+    rows = json.loads((REPO / "results" / "servo_bus_timing.json").read_text())["rows"]
     assert rows == timing.table(), "stale: run .venv/bin/python -m cdpr_ros.hardware.timing"
-    readme = (REPO / "README.md").read_text()
+    readme = (REPO / "docs" / "contract.md").read_text()
     section = readme.split("### Servo bus", 1)[1].split("\n## ", 1)[0]
     quoted = set(re.findall(r"(\d+(?:\.\d+)?) us", section))
     produced = {f"{r[k]:g}" for r in rows for k in ("write_us", "read_us", "cycle_us")}

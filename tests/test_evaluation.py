@@ -6,6 +6,7 @@ import json
 
 import numpy as np
 import pytest
+from _bars import TIMED_TRACKING_M, WAYPOINT_REACHED_RMS_M
 
 from cdpr_ros.cli.eval import main as eval_main
 from cdpr_ros.control import PIDController, PIDGains
@@ -49,11 +50,13 @@ def test_waypoint_protocol_scores_like_the_paper():
 
 
 def test_waypoint_protocol_stops_at_tolerance_and_keeps_velocity():
+    """Deterministic: these gains reach all 19 waypoints in 77 steps (10.8 mm RMS), so each
+    error is within the tolerance box and the RMS within what reaching every one allows."""
     pts = waypoints("circle")
     res = run_waypoints(PIDController(ROBOT, PIDGains(kp=60, ki=1, kd=13)), ROBOT, pts)
-    assert res.reached >= 15
+    assert res.reached == len(pts) - 1
     assert res.steps < 19 * 32  # waypoints end early when reached
-    assert res.rms < 0.02
+    assert res.rms <= WAYPOINT_REACHED_RMS_M and res.max <= WAYPOINT_REACHED_RMS_M
 
 
 def test_timed_tracking_metrics():
@@ -64,7 +67,7 @@ def test_timed_tracking_metrics():
     assert res.rms == pytest.approx(np.sqrt(np.mean(errors**2)))
     assert res.time_to_complete_s is not None  # the circle ends where it starts
     good = run_timed(PIDController(ROBOT, PIDGains(kp=60, ki=1, kd=13)), ROBOT, traj, dt=0.1)
-    assert good.rms < 0.005 < res.rms
+    assert good.rms < TIMED_TRACKING_M < res.rms  # PID: 0.53 mm; holding still: 0.60 m
 
 
 def test_time_budget_is_in_seconds():
@@ -83,7 +86,13 @@ def test_cdpr_eval_writes_tables_and_plots(tmp_path):
         table = json.loads((tmp_path / f"{protocol}_table.json").read_text())
         assert table["protocol"] == protocol and table["dt"] == 0.1
         assert [r["trajectory"] for r in table["rows"]] == ["circle", "spiral1", "spiral2"]
-        assert all(r["rms_m"] < 0.02 for r in table["rows"])
+        # the bars of the problem (deterministic; measured: waypoint 10.8 / 7.5 / 8.8 mm with
+        # every waypoint reached, timed 0.53 / 0.91 / 0.72 mm)
+        if protocol == "waypoint":
+            assert all(r["reached"] == r["waypoints"] for r in table["rows"]), table["rows"]
+            assert all(r["rms_m"] <= WAYPOINT_REACHED_RMS_M for r in table["rows"])
+        else:
+            assert all(r["rms_m"] <= TIMED_TRACKING_M for r in table["rows"]), table["rows"]
         assert (tmp_path / f"{protocol}_table.md").read_text().count("| pid |") == 3
         assert (tmp_path / f"{protocol}_circle.png").stat().st_size > 10_000
 
@@ -95,10 +104,10 @@ def test_cdpr_eval_reports_missing_gains(tmp_path, capsys):
 
 
 def test_tuning_improves_on_its_start():
-    from cdpr_ros.evaluation.tuning import tune_pid, tuning_cost
+    from cdpr_ros.evaluation.tuning import tune, tuning_cost
 
     start = PIDGains(kp=10.0, ki=3.0, kd=4.0)
-    gains, cost = tune_pid(ROBOT, 0.1, start=start, max_evals=12)
+    gains, cost = tune("pid", ROBOT, 0.1, start=start, max_evals=12)
     assert cost < tuning_cost(ROBOT, start, 0.1)
 
 
@@ -135,7 +144,8 @@ def test_sweep_and_robustness_rows_carry_their_plant(tmp_path):
                     for protocol in ("waypoint", "timed") for name in ("pid", "model_based")]
     by_key = {(r["plant"], r["protocol"], r["controller"]): r["rms_m"] for r in sweep["rows"]}
     assert by_key["fine", "timed", "pid"] != by_key["paper", "timed", "pid"]
-    assert json.loads((tmp_path / "dt_sweep.json").read_text()) == sweep
+    saved = json.loads((tmp_path / "dt_sweep.json").read_text())
+    assert {k: v for k, v in saved.items() if k != "provenance"} == sweep
     assert (tmp_path / "dt_sweep.png").stat().st_size > 10_000
 
     conditions = {"nominal": Realism(), "mass +20 %": Realism(mass_error=0.2)}

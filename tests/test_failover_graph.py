@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from _figures import record
 from cdpr_msgs.msg import CableForces, EndEffectorState, TrajectorySetpoint
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.srv import SetParameters
@@ -152,6 +153,8 @@ def test_failover_to_the_fallback_then_to_nothing(graph, client):
     print(f"failover to pid_b {delay:.3f} s after the kill by the arbiter's clock, taken here "
           f"{t_fail - t_kill:.3f} s after it (max_command_age {MAX_AGE} s)")
     assert delay <= MAX_AGE + check_period(MAX_AGE) + SLACK, delay
+    record("failover_after_kill", delay, "s",
+           f"<= {MAX_AGE + check_period(MAX_AGE) + SLACK:g}")
     assert client.get_parameters("command_arbiter", ["active_controller"]) == ["pid_b"]
     wait_until(lambda: list(active)[-1][1].data == "pid_b", 2.0, "cdpr/active_controller",
                graph)
@@ -163,6 +166,8 @@ def test_failover_to_the_fallback_then_to_nothing(graph, client):
     print(f"tracking error max {error_before * 1e3:.1f} mm before, {error_after * 1e3:.1f} mm "
           "after the failover")
     assert error_after < max(2 * error_before, error_before + 0.02), (error_before, error_after)
+    record("error_max_before_failover", error_before * 1e3, "mm")
+    record("error_max_after_failover", error_after * 1e3, "mm")
     assert "failover:" in arb.log()
 
     # 3. kill -9 the fallback too: nothing is forwarded, the arbiter says ERROR.
@@ -179,6 +184,9 @@ def test_failover_to_the_fallback_then_to_nothing(graph, client):
     assert (err_ns - t_kill2_ns) * 1e-9 <= MAX_AGE + check_period(MAX_AGE) + SLACK
     assert error.message.startswith("nothing forwarded: 'pid_b' silent for") and \
         "no fresh fallback" in error.message
+    record("error_after_fallback_killed", (err_ns - t_kill2_ns) * 1e-9, "s",
+           f"<= {MAX_AGE + check_period(MAX_AGE) + SLACK:g}")
+    record("error_message", error.message)
     wait_until(lambda: list(active)[-1][1].data == "", 2.0, "cdpr/active_controller ''", graph)
     time.sleep(1.0)
     assert not [m for t, m in list(commands) if t > t_err + 0.05]  # nothing forwarded

@@ -108,6 +108,16 @@ def timed_rms(states, commands, setpoints, traj, duration):
     return float(np.sqrt(np.mean(np.square(errors))))
 
 
+REAL_TIME_LATENCY_S = 0.01
+"""What real time adds to the offline run: each command takes effect up to one state period
+(100 Hz) after the state it was computed from (the state the timer-driven controller reads is
+that old at most; delivery and compute add ~1 ms). Measured: 0.554, 0.567, 0.595 mm over 3 runs
+at load average 9-10 on 2 cores, against 0.491 mm offline: like the offline run with commands
+U(0, 3-5 ms) late (0.56-0.67 mm at 5 ms). Bound: the offline run with commands U(0, 10 ms)
+late (seed 0: 0.99 mm), where the old max(10 %, 1 mm) allowed 1.49 mm; below, 10 % under the
+offline RMS (the test's subscriber may miss up to 20 % of the instants it scores)."""
+
+
 def test_real_time_graph_matches_offline_evaluation(graph, client):
     states = client.collect(EndEffectorState, "cdpr/state", DEEP)
     commands = client.collect(CableForces, "cdpr/cable_forces", DEEP)
@@ -126,11 +136,15 @@ def test_real_time_graph_matches_offline_evaluation(graph, client):
     time.sleep(duration + 0.5)
     graph.check_running()
     offline = run_timed(PIDController(ROBOT, load_gains(None, 0.1)), ROBOT, traj, dt=0.1)
+    late = run_timed(PIDController(ROBOT, load_gains(None, 0.1)), ROBOT, traj, dt=0.1,
+                     max_latency=REAL_TIME_LATENCY_S)
     live = timed_rms(states, commands, setpoints, traj, duration)
+    print(f"real-time RMS {live * 1e3:.3f} mm, offline {offline.rms * 1e3:.3f} mm, "
+          f"{REAL_TIME_LATENCY_S * 1e3:g} ms late {late.rms * 1e3:.3f} mm")
     # a starved sim (a heavily loaded machine) shows as gaps: say so rather than just fail
     assert sim_counts(diags).get("gaps") == gaps_before, (
         f"the sim counted gaps during the run: {sim_counts(diags)}, {gaps_before} before it")
-    assert abs(live - offline.rms) <= max(0.1 * offline.rms, 0.001), (live, offline.rms)
+    assert 0.9 * offline.rms <= live <= late.rms, (live, offline.rms, late.rms)
 
 
 def test_control_rate_changes_at_runtime(graph, client):

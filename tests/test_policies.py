@@ -7,10 +7,13 @@ import shutil
 
 import numpy as np
 import pytest
+from _bars import TIMED_TRACKING_M, WAYPOINT_REACHED_RMS_M
 
+from cdpr_ros.evaluation.policy_metrics import metrics_of, policy_runs
 from cdpr_ros.model.robot import load_robot
 from cdpr_ros.paths import policies_dir
-from cdpr_ros.policy.controller import FastPolicy, PolicyController, config_from_entry, load_policy
+from cdpr_ros.policy.controller import FastPolicy, config_from_entry, load_policy
+from cdpr_ros.policy.factory import policy_from_name
 from cdpr_ros.rl.manifest import PolicyError, read_manifest, sha256_mismatch
 from cdpr_ros.rl.tasks import make_task
 
@@ -47,7 +50,7 @@ def test_manifest_entry_describes_the_zip(name):
     assert entry["observation_space"]["shape"] == [config.obs_dim]
     plain = 12 if config.task == "track" else 9
     assert config.obs_dim == (21 if config.base == "model_based" else plain) + config.dt_obs
-    controller = PolicyController.from_name(ROBOT, name)
+    controller = policy_from_name(ROBOT, name)
     t = controller.compute(*_state_and_setpoint(), config.dt)
     assert t.shape == (4,) and np.all((t >= 0) & (t <= 15))
 
@@ -119,16 +122,86 @@ def test_broken_manifest_is_refused(policy_copy):
         load_policy("trpo", policy_copy)
 
 
-@pytest.mark.parametrize("name", SHIPPED)
-def test_shipped_policy_meets_its_manifest_thresholds(name):
-    """The circle in both protocols (the spirals' figures are in the manifest too)."""
-    from cdpr_ros.evaluation.protocols import run_timed, run_waypoints
-    from cdpr_ros.reference.trajectories import make_timed, waypoints
+# ---------------------------------------------------- reproduced metrics, and bars of the problem
+REPRODUCE_ABS_M = 1e-9
+"""The evaluation is deterministic (fixed start, no noise, the numpy inference path): on the
+pinned versions it gives the manifest's metrics to float rounding (0 apart, measured), so any
+change of the policy, the plant or the protocols moves them past this until ``cdpr-eval
+metrics`` rewrites the manifest."""
+WORKING: dict[str, tuple[str, ...]] = {
+    # the protocols in which README.md's results present each policy as working, where it is
+    # held to the bars of tests/_bars.py (waypoint: every circle waypoint reached, each RMS at
+    # most WAYPOINT_REACHED_RMS_M; timed: the circle within TIMED_TRACKING_M); in the others
+    # it is held to its reproduced metrics only
+    "trpo": ("waypoint",), "ppo": ("waypoint",), "ppo_discrete": ("waypoint",),  # lag 6 cm timed
+    "td3": ("waypoint",), "ddpg": ("waypoint",),  # "do not use them for timed trajectories"
+    "trpo_track": ("waypoint", "timed"), "ppo_track": ("waypoint", "timed"),
+    "ppo_residual": ("waypoint", "timed"),
+    "ppo_track_slow": (),  # the dt = 0.3 s policy of the sweep, "not meant for 10 Hz"
+}
 
-    entry = read_manifest()["policies"][name]
-    thresholds = entry["thresholds"]
-    controller = PolicyController.from_name(ROBOT, name)
-    wp = run_waypoints(controller, ROBOT, waypoints("circle"))
-    assert wp.rms <= thresholds["waypoint_circle_rms_m"]
-    timed = run_timed(controller, ROBOT, make_timed("circle"), dt=0.1)
-    assert timed.rms <= thresholds["timed_circle_rms_m"]
+
+def reproduction_failures(measured: dict[str, float], shipped: dict[str, float]) -> list[str]:
+    """The metrics that the evaluation does not reproduce to REPRODUCE_ABS_M."""
+    if measured.keys() != shipped.keys():
+        return [f"metrics {sorted(measured)} measured, {sorted(shipped)} shipped"]
+    return [f"{key}: measured {measured[key]!r} m, manifest {shipped[key]!r} m"
+            for key in shipped if abs(measured[key] - shipped[key]) > REPRODUCE_ABS_M]
+
+
+def bar_failures(protocols: tuple[str, ...], runs: dict[str, dict]) -> list[str]:
+    """The bars (tests/_bars.py) that the rows of :func:`policy_runs` miss in ``protocols``."""
+    failures = []
+    if "waypoint" in protocols:
+        circle = runs["waypoint_circle_rms_m"]
+        if circle["reached"] != circle["waypoints"]:
+            failures.append(f"circle: {circle['reached']} of {circle['waypoints']} reached")
+        failures += [f"{key} {row['rms_m'] * 1e3:.2f} mm > {WAYPOINT_REACHED_RMS_M * 1e3:.1f} mm"
+                     for key, row in runs.items()
+                     if key.startswith("waypoint_") and row["rms_m"] > WAYPOINT_REACHED_RMS_M]
+    timed = runs["timed_circle_rms_m"]["rms_m"]
+    if "timed" in protocols and timed > TIMED_TRACKING_M:
+        failures.append(f"timed circle {timed * 1e3:.2f} mm > {TIMED_TRACKING_M * 1e3:g} mm")
+    return failures
+
+
+def test_every_shipped_policy_is_classified():
+    assert sorted(WORKING) == SHIPPED
+
+
+@pytest.fixture(scope="module")
+def measured_runs() -> dict[str, dict[str, dict]]:
+    return {name: policy_runs(name) for name in SHIPPED}
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_shipped_policy_reproduces_its_metrics_and_meets_its_bars(name, measured_runs):
+    """All four manifest metrics (waypoint circle / spirals, timed circle) reproduced, and the
+    bars of the protocols the README presents the policy as working in (none: reproduced
+    only, so a regression there fails the reproduction until the manifest is rewritten)."""
+    runs = measured_runs[name]
+    shipped = read_manifest()["policies"][name]["metrics"]
+    assert not (failed := reproduction_failures(metrics_of(runs), shipped)), failed
+    assert not (failed := bar_failures(WORKING[name], runs)), failed
+
+
+def test_a_drifted_metric_or_a_missed_bar_is_caught(measured_runs):
+    """The checks above can fail: a manifest metric 2e-9 m off, and a working policy's rows
+    just past each bar."""
+    shipped = read_manifest()["policies"]["trpo"]["metrics"]
+    drifted = {**shipped, "waypoint_spiral2_rms_m": shipped["waypoint_spiral2_rms_m"] + 2e-9}
+    assert reproduction_failures(metrics_of(measured_runs["trpo"]), drifted) == [
+        f"waypoint_spiral2_rms_m: measured {shipped['waypoint_spiral2_rms_m']!r} m, manifest "
+        f"{drifted['waypoint_spiral2_rms_m']!r} m"]
+    runs = measured_runs["ppo_track"]
+    both = ("waypoint", "timed")
+    assert bar_failures(both, runs) == []
+
+    def planted(key: str, **row: float) -> list[str]:
+        return bar_failures(both, {**runs, key: {**runs[key], **row}})
+
+    assert planted("timed_circle_rms_m", rms_m=0.0051) == ["timed circle 5.10 mm > 5 mm"]
+    assert planted("waypoint_spiral1_rms_m", rms_m=0.0174) == [
+        "waypoint_spiral1_rms_m 17.40 mm > 17.3 mm"]
+    assert planted("waypoint_circle_rms_m", reached=18) == ["circle: 18 of 19 reached"]
+    assert bar_failures(("waypoint",), {**runs, "timed_circle_rms_m": {"rms_m": 3.4}}) == []

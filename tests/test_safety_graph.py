@@ -11,6 +11,7 @@ import time
 
 import numpy as np
 import pytest
+from _figures import record
 from builtin_interfaces.msg import Time
 from cdpr_msgs.msg import CableForces, EndEffectorState, TrajectorySetpoint
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -19,6 +20,7 @@ from std_msgs.msg import Bool
 
 from cdpr_ros.model.robot import load_robot
 from cdpr_ros.orchestration.graph import GraphClient, NodeProcess, wait_until
+from cdpr_ros.realtime import scheduling_of
 from cdpr_ros.ros.contract import COMMAND_QOS, ESTOP_QOS
 from cdpr_ros.ros.conversions import ns_to_stamp, stamp_to_ns, xyz
 
@@ -42,7 +44,7 @@ pub = node.create_publisher(CableForces, COMMAND_TOPIC, COMMAND_QOS)
 end = time.monotonic() + 10
 while pub.get_subscription_count() == 0 and time.monotonic() < end:
     time.sleep(0.01)
-sent = []
+sent, span = [], []
 for tensions, seconds in json.loads(sys.argv[1]):
     msg = CableForces(tensions=[float(x) for x in tensions], controller="flood")
     start, n = time.monotonic(), 0
@@ -51,11 +53,12 @@ for tensions, seconds in json.loads(sys.argv[1]):
             ns = time.time_ns()
             msg.header.stamp = Time(sec=ns // 10**9, nanosec=ns % 10**9)
             pub.publish(msg)
+            span[1:] = [ns] if span else [ns, ns]
             n += 1
         else:
             time.sleep(0.0002)
     sent.append(n)
-print(json.dumps(sent))
+print(json.dumps({"sent": sent, "span_ns": span}))
 node.destroy_node()
 rclpy.shutdown()
 """
@@ -72,6 +75,28 @@ def sim_status(diags: list) -> tuple[int, dict[str, str]]:
             if status.name == "cdpr/sim_node":
                 return status.level[0], {kv.key: kv.value for kv in status.values}
     return -1, {}
+
+
+def sim_reports(diags: list) -> list[tuple[int, dict[str, str]]]:
+    """Every sim_node report: (its stamp, system clock ns; its values)."""
+    return [(stamp_to_ns(msg.header.stamp), {kv.key: kv.value for kv in status.values})
+            for _, msg in list(diags) for status in msg.status if status.name == "cdpr/sim_node"]
+
+
+FIFO_PID_SHARE, FIFO_HOLDS = 0.9, 0
+"""Beside the 5 kHz flood, with the sim (50) and the PID (45) under SCHED_FIFO, as on the
+robot's PC: the PID applies >= 90 % of its periods over the flood and the watchdog never
+holds (before SCHED_FIFO: 90 % and no hold). Both preempt the flood and its publisher, normal
+processes; measured, 3 runs at load average 3-5 on 2 cores (the flood at 3.9-5 kHz): 99.4,
+99.6 and 99.4 % (70 commands in about 7 s, none missed), no hold. The share is counted between
+the sim's last report before the flood's first command and its first report after the last
+(1 Hz reports, so up to 2 s of 100 % around a 6 s flood: a 90 % share means >= 87 % during
+it; the earlier count, over the flood's start-up too, read up to 116 %)."""
+NORMAL_PID_SHARE, NORMAL_HOLDS = 0.75, 1
+"""The same on the normal scheduler (a machine that refuses SCHED_FIFO), where the flood takes
+the PID's CPU: 83 % once in a full CI run and one watchdog hold (the PID starved > 0.25 s),
+90 % and more on a quiet machine (measured before SCHED_FIFO, with the share diluted by the
+flood's start-up)."""
 
 
 def stamp_now(offset_s: float = 0.0) -> Time:
@@ -93,7 +118,7 @@ def test_watchdog_floods_and_estop_with_a_real_controller(graph, client):
     # the robot's side and its controller at thread_priority, as on the robot's PC (README,
     # Real-time scheduling): the 5 kHz floods below come from another process on the same 2
     # cores, and on the normal scheduler they starved the PID for > 0.25 s 1 to 2 times a run
-    node(graph, "sim_node", params=dict(SIM, thread_priority=50))
+    sim = node(graph, "sim_node", params=dict(SIM, thread_priority=50))
     pid = node(graph, "pid_controller", params={"control_rate": 1 / PERIOD, "thread_priority": 45})
     node(graph, "trajectory_publisher", params={"trajectory": "circle", "running": False})
     wait_until(lambda: len(commands) > 10, 60, "the PID driving the sim", graph)
@@ -110,12 +135,14 @@ def test_watchdog_floods_and_estop_with_a_real_controller(graph, client):
     first_held = stamp_to_ns(held(states, killed_at)[0][1].header.stamp)
     hold_s = (first_held - last_cmd) * 1e-9
     print(f"hold {hold_s:.3f} s after the last command")
+    record("hold_after_last_command", hold_s, "s", f"<= {3 * PERIOD + 0.05:g}")
     assert hold_s <= 3 * PERIOD + 0.05  # 2.5 periods + a state tick + delivery on 2 cores
     wait_until(lambda: sim_status(diags)[0] == DiagnosticStatus.ERROR[0], 2, "ERROR")
     assert sim_status(diags)[1]["watchdog"] == "holding"
     time.sleep(0.5)
     frozen = np.array([xyz(m.position) for _, m in held(states, killed_at)])
     assert len(frozen) > 40 and np.ptp(frozen, axis=0).max() == 0.0  # locked, not swinging
+    record("held_states_frozen", len(frozen), "states", "> 40, position spread 0")
     watch.close()
     pid.start()
     restarted = time.monotonic()
@@ -128,28 +155,36 @@ def test_watchdog_floods_and_estop_with_a_real_controller(graph, client):
                                     - xyz(setpoints[-1][1].position))) < 0.02
     wait_until(tracking, 30, "tracking after the restart", graph)
     print(f"tracking again {time.monotonic() - restarted:.1f} s after the restart")
+    record("tracking_again_after_restart", time.monotonic() - restarted, "s", "< 30")
     wait_until(lambda: sim_status(diags)[0] == DiagnosticStatus.OK[0], 5, "OK again", graph)
 
     # --- 5 kHz floods of [-1]*4 then NaN beside the real PID
-    before = sim_status(diags)[1]
+    realtime = all(("SCHED_FIFO", prio) in scheduling_of(n.proc.pid)
+                   for n, prio in ((sim, 50), (pid, 45)))
     t0 = time.time_ns()
     flood = subprocess.run(
         [sys.executable, "-c", FLOOD, json.dumps([[[-1.0] * 4, 3.0], [[float("nan")] * 4, 3.0]])],
         env=graph.env, capture_output=True, text=True, timeout=40)
     assert flood.returncode == 0, flood.stderr
-    flood_sent = json.loads(flood.stdout.splitlines()[-1])  # per phase, each 3 s
+    flood_out = json.loads(flood.stdout.splitlines()[-1])
+    flood_sent, (f0, f1) = flood_out["sent"], flood_out["span_ns"]  # per phase, each 3 s
     rates = [n / 3.0 for n in flood_sent]
     t1 = time.time_ns()
-    time.sleep(1.2)  # the next diagnostics
-    after = sim_status(diags)[1]
+    wait_until(lambda: sim_reports(diags)[-1][0] >= f1, 3, "the sim's report after the flood")
+    reports = sim_reports(diags)
+    s0, before = [r for r in reports if r[0] <= f0][-1]
+    s1, after = next(r for r in reports if r[0] >= f1)
     window = [m for _, m in states if t0 + 0.5e9 <= stamp_to_ns(m.header.stamp) <= t1 - 0.5e9]
     state_rate = len(window) / ((t1 - t0) * 1e-9 - 1.0)
     pid_applied = int(after["commands"]) - int(before["commands"])
+    pid_share = pid_applied * PERIOD / ((s1 - s0) * 1e-9)
+    holds = int(after["watchdog_trips"]) - int(before["watchdog_trips"])
     rejected = [int(after[k]) - int(before[k])
                 for k in ("rejected_out_of_range", "rejected_non_finite")]
     print(f"flood sent {flood_sent} ({rates[0]:.0f} and {rates[1]:.0f} Hz, paced at 5 kHz): "
-          f"state rate {state_rate:.1f} Hz, PID applied {pid_applied}, rejected {rejected[0]} "
-          f"out of range, {rejected[1]} NaN")
+          f"state rate {state_rate:.1f} Hz, PID applied {pid_applied} ({pid_share:.1%} of "
+          f"its periods), {holds} watchdog holds, rejected {rejected[0]} out of range, "
+          f"{rejected[1]} NaN; {'SCHED_FIFO' if realtime else 'normal scheduler'}")
     # The flood runs as fast as this machine lets it, up to 5 kHz (2.8 to 5 kHz measured on
     # machines of this kind); what it achieved is the load. Each phase's commands that reached
     # the robot were rejected for that phase's reason (none applied: ``commands`` counts the
@@ -160,15 +195,21 @@ def test_watchdog_floods_and_estop_with_a_real_controller(graph, client):
     assert state_rate >= 0.95 * STATE_RATE
     z = [xyz(m.position)[2] for m in window]
     assert min(z) >= ROBOT.workspace.low[2]
-    # the real PID still applied: >= 75 % of its periods (it shares the 2 cores with the flood
-    # and its publisher; 83 % once in a full CI run, 90 % and more on a quiet machine)
-    assert pid_applied >= 0.75 * (t1 - t0) * 1e-9 / PERIOD
-    # The robot's side held: the state rate above. The controller is another process on the
-    # same 2 cores as the 5 kHz flood and its publisher; starved for > 0.25 s once in a full CI
-    # run, its commands paused and the watchdog held once, as it must. More than once is a
-    # robot that cannot keep a controller's commands flowing.
-    assert int(after["watchdog_trips"]) - int(before["watchdog_trips"]) <= 1
+    # the real PID still applied its periods, and its commands kept flowing (no watchdog
+    # hold): FIFO_PID_SHARE and FIFO_HOLDS, or NORMAL_* on the normal scheduler
+    share_bar, holds_bar = ((FIFO_PID_SHARE, FIFO_HOLDS) if realtime
+                            else (NORMAL_PID_SHARE, NORMAL_HOLDS))
+    assert pid_share >= share_bar, (pid_applied, (s1 - s0) * 1e-9)
+    assert holds <= holds_bar, (before, after)
     assert not held(states, time.monotonic() - 0.5)
+    for name, value, unit in [
+            ("flood_rate_out_of_range", rates[0], "Hz"), ("flood_rate_nan", rates[1], "Hz"),
+            ("flood_state_rate", state_rate, "Hz"),
+            ("flood_pid_applied_share", pid_share, ""),
+            ("flood_rejected_out_of_range", rejected[0], "commands"),
+            ("flood_rejected_nan", rejected[1], "commands"),
+            ("flood_watchdog_holds", holds, "")]:
+        record(name, value, unit)
 
     # --- e-stop: latched by the topic, a false does nothing, the service; only a reset clears
     estop = client.publisher(Bool, "cdpr/estop", ESTOP_QOS)
@@ -206,12 +247,15 @@ def test_bad_stamps_are_rejected_and_counted_and_the_floor_holds(graph, client):
     counts = sim_status(diags)[1]
     assert (counts["rejected_stale"], counts["rejected_future"], counts["commands"]) == (
         "3", "2", "0")
+    for key in ("rejected_stale", "rejected_future", "commands"):
+        record(key, int(counts[key]), "commands")
     assert np.all([not np.any(xyz(m.velocity)) for _, m in states])  # still braked
     send(stamp_now())  # valid: released
     send(stamp_now(-0.2))  # older than the last applied
     wait_until(lambda: sim_status(diags)[1].get("rejected_older_than_last") == "1", 5,
                "the older one rejected", graph)
     assert sim_status(diags)[1]["commands"] == "1"
+    record("rejected_older_than_last", 1, "commands")
 
     # zero-ish tensions, in range and fresh: it falls to the floor margin and holds there
     floor = ROBOT.workspace.low[2] - 0.1
@@ -225,6 +269,7 @@ def test_bad_stamps_are_rejected_and_counted_and_the_floor_holds(graph, client):
     z = np.array([xyz(m.position)[2] for _, m in states])
     assert z.min() >= floor - 1e-12 and z[-1] == pytest.approx(floor, abs=1e-12)
     assert not np.any(xyz(states[-1][1].velocity))
+    record("floor_stop_off_margin", float(abs(z[-1] - floor)), "m", "<= 1e-12")
     ok, message = client.trigger("/sim_node/reset")
     assert ok
     wait_until(lambda: np.allclose(xyz(states[-1][1].position), START), 2, "back at the start")
@@ -246,3 +291,4 @@ def test_lockstep_wrong_stamps_are_not_accepted_commands(graph, client):
                "20 wrong stamps", graph)
     assert sim_status(diags)[1]["commands"] == "0"
     assert sim_status(diags)[1]["watchdog"] == "off"
+    record("rejected_wrong_stamp", 20, "commands")

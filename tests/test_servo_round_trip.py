@@ -10,7 +10,9 @@ import re
 from pathlib import Path
 from typing import Any
 
+from bench import round_trip_figures as rtf
 from bench import servo_round_trip as rt
+from cdpr_ros.provenance import render
 
 REPO = Path(__file__).resolve().parents[1]
 RERUN = "stale: rerun .venv/bin/python -m bench.servo_round_trip"
@@ -39,7 +41,7 @@ def test_results_are_current_in_shape():
     result = results()
     assert result["stages"] == rt.STAGES, RERUN
     assert [r["rate_hz"] for r in result["rates"]] == list(rt.RATES_HZ), RERUN
-    assert result["wire_time_us"] == rt.wire_time(), "stale against servo_bus_timing.json"
+    assert result["wire_time_us"] == rtf.wire_time(), "stale against servo_bus_timing.json"
     for run in result["rates"]:
         assert list(run["stages"]) == list(rt.STAGES), RERUN
         for key, stage in run["stages"].items():
@@ -55,12 +57,13 @@ def test_results_are_current_in_shape():
         assert {*rt.NODES, "emulator", "other work on the machine"} <= run["cpu_cores"].keys()
         assert all(code == 0 for code in run["exit_codes"].values()), run["exit_codes"]
     table = rt.RESULTS.with_suffix(".md").read_text()
-    assert table == rt.markdown(result), f"{rt.RESULTS.with_suffix('.md')} is not the JSON's"
+    assert table == render(rtf.markdown, result), \
+        f"{rt.RESULTS.with_suffix('.md')} is not the JSON's"
 
 
 def test_readme_quotes_the_results():
     result = results()
-    readme = (REPO / "README.md").read_text()
+    readme = (REPO / "docs" / "contract.md").read_text()
     section = readme.split("### The hardware side", 1)[1].split("\n### ", 1)[0]
     paragraph = next(p for p in section.split("\n\n") if "results/servo_round_trip" in p)
     quoted = re.findall(r"(\d+\.\d+) ms", paragraph)
@@ -87,7 +90,7 @@ def test_stages_from_timestamps():
     js = [(s, s + 1 * ms, s + 1 * ms + 200_000) for s in stamps]
     ees = [(s, s + 3 * ms, s + 3 * ms + 200_000) for s in stamps]
     cmd = [(s, s + 6 * ms, s + 6 * ms + 200_000) for s in stamps if s != t0 + 50 * ms]
-    figures = rt.stream_figures(js, ees, cmd, t0, t1)
+    figures = rtf.stream_figures(js, ees, cmd, t0, t1)
     stages = figures["stages"]
     for key, expected in (("sample_to_cable_states", 1.0), ("cable_states_to_state", 2.0),
                           ("state_to_command", 3.0), ("sample_to_command_published", 6.0),
@@ -104,7 +107,7 @@ def test_window_percentiles_leave_out_empty_windows():
                {"write_p50_ms": "0.000", "write_p99_ms": "0.000"},  # nothing written
                {"write_p50_ms": "0.300", "write_p99_ms": "1.500"},
                {"write_p50_ms": "0.250", "write_p99_ms": "1.100"}]
-    figures = rt.window_percentiles(reports, "write")
+    figures = rtf.window_percentiles(reports, "write")
     assert (figures["p50_ms"], figures["p99_ms"], figures["p99_max_ms"]) == (0.25, 1.1, 1.5)
     assert figures["reports"] == 3
 
@@ -119,4 +122,4 @@ def test_header_stamp_from_the_serialised_bytes():
         msg = msg_type()
         msg.header.stamp = Time(sec=1_754_000_123, nanosec=456_789_012)
         msg.header.frame_id = "world"
-        assert rt.header_stamp_ns(serialize_message(msg)) == 1_754_000_123_456_789_012
+        assert rtf.header_stamp_ns(serialize_message(msg)) == 1_754_000_123_456_789_012

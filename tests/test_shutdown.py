@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 
 import pytest
+from _figures import record
 
 from cdpr_ros.orchestration.graph import Graph, GraphClient, NodeProcess, wait_until
 from cdpr_ros.paths import config_dir
@@ -80,6 +81,8 @@ def test_every_node_exits_within_the_bound(sig, killed, tmp_path, ros_env):
                 took[name] = None
         slow = {n: t for n, t in took.items() if t is None}
         assert not slow, f"still running {BOUND_S} s after {sig.name}: {list(slow)}; {took}"
+        record("slowest_exit", max(t for t in took.values() if t is not None), "s",
+               f"< {BOUND_S:g}")
         if "bag_recorder" in stopped:  # its close ran: the bag is complete
             assert (tmp_path / "bag" / "metadata.yaml").is_file(), procs["bag_recorder"].log()
 
@@ -118,3 +121,4 @@ def test_a_stuck_shutdown_exits_hard_with_one_line(how, within, line, ros_env):
     assert out.returncode == 1, out.stderr
     assert line in out.stderr and "not reached" not in out.stdout
     assert within <= took < within + 5.0, took  # rclpy start-up included
+    record("exit_after_start", took, "s", f"[{within:g}, {within + 5.0:g})")

@@ -15,6 +15,7 @@ import time
 
 import numpy as np
 import pytest
+from _figures import record
 from cdpr_msgs.msg import CableForces, EndEffectorState, TrajectorySetpoint
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -113,6 +114,7 @@ def test_controllers_stay_alive_and_idle_without_a_sim_and_pick_up_a_new_one(gra
                                                   for n in CONTROLLERS]}
     print(f"commands after the kill (+{IN_FLIGHT_S} s), per topic: {late}")
     assert late == dict.fromkeys(late, 0), late
+    record("commands_during_outage", sum(late.values()), "commands", "0 on each topic")
     assert not [t for t, _ in list(states) if t > quiet]  # no other sim was publishing
     errors = [m for level, m in arbiter_levels(diags, killed) if level == DiagnosticStatus.ERROR[0]]
     assert errors and errors[-1].startswith("nothing forwarded: 'pid' silent for"), errors
@@ -138,6 +140,10 @@ def test_controllers_stay_alive_and_idle_without_a_sim_and_pick_up_a_new_one(gra
           f"start, tracking within {BOUND_M * 1e3:.0f} mm {recovered - first_state:.1f} s "
           "after it")
     assert after < BOUND_M, after
+    for name, value, unit in [("error_max_before_kill", before * 1e3, "mm"),
+                              ("error_max_after_restart", after * 1e3, "mm"),
+                              ("tracking_after_first_state", recovered - first_state, "s")]:
+        record(name, value, unit)
     assert {m.controller for t, m in list(forwarded) if t > restarted} == {"pid"}
     assert client.get_parameters("command_arbiter", ["active_controller"]) == ["pid"]
     wait_until(lambda: any(level == DiagnosticStatus.OK[0]

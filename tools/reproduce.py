@@ -18,9 +18,10 @@ from pathlib import Path
 
 import numpy as np
 
-from cdpr_ros.evaluation.experiments import measure_metrics
+from cdpr_ros.evaluation.policy_metrics import measure_metrics
 from cdpr_ros.paths import config_dir
 from cdpr_ros.policy.controller import load_policy
+from cdpr_ros.provenance import command_line, write_results
 from cdpr_ros.rl.manifest import read_manifest
 from cdpr_ros.rl.training import TrainSpec, train
 
@@ -32,6 +33,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--tolerance", type=float, default=0.0005, help="metres")
     parser.add_argument("--out", type=Path, default=Path("runs/reproduce"))
     parser.add_argument("--report-dir", type=Path, default=Path("results/reproduction"))
+    argv = sys.argv[1:] if argv is None else argv
     args = parser.parse_args(argv)
 
     shipped = read_manifest()["policies"].get(args.name)
@@ -58,8 +60,8 @@ def main(argv: list[str] | None = None) -> int:
               "abs_diff_m": diffs, "max_weight_diff": weights, "planned_steps": planned,
               "steps": done, "shipped_steps": shipped_steps,
               "wall_time_s": entry["wall_time_s"], "reproduced": ok}
-    args.report_dir.mkdir(parents=True, exist_ok=True)
-    (args.report_dir / f"{args.name}.json").write_text(json.dumps(report, indent=2) + "\n")
+    write_results(args.report_dir / f"{args.name}.json", report,
+                  command=command_line("python tools/reproduce.py", argv))
     print(json.dumps(report, indent=2))
     return 0 if ok else 1
 

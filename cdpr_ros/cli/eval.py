@@ -29,6 +29,8 @@ from cdpr_ros.evaluation.runs import write_protocol_table
 from cdpr_ros.evaluation.tuning import TUNABLE
 from cdpr_ros.model.dynamics import PLANT_MODES
 from cdpr_ros.model.robot import load_robot
+from cdpr_ros.progress import Progress, Stage
+from cdpr_ros.provenance import command_line, invoked_as
 from cdpr_ros.reference.trajectories import PAPER_TRAJECTORIES
 from cdpr_ros.rl.algorithms import ALGORITHMS
 from cdpr_ros.rl.manifest import PolicyError
@@ -40,8 +42,7 @@ RESULTS_HELP = {"paper": "Table 1 (waypoint protocol) beside the paper's numbers
                          "dt), in both plants",
                 "robustness": "Table 1 under mass error, sensor noise and delay, in both "
                               "plants",
-                "metrics": "write each shipped policy's metrics and thresholds into the "
-                           "manifest",
+                "metrics": "write each shipped policy's metrics into the manifest",
                 "all": f"all of the above ({', '.join(EXPERIMENTS)}), then physical-limit, "
                        f"robust-targets, and paper-table if ${AUTHORS_MODELS_ENV} is set"}
 MODE_HELP = ("plant of paper, tracking and metrics (and of physical-limit under all); sweep and "
@@ -69,6 +70,39 @@ def paper_table_plan(environ: Mapping[str, str]) -> tuple[Path | None, str]:
     return path, f"== paper-table: the authors' models in {path}"
 
 
+def results_plan(runs: Mapping[str, list[str]]) -> list[Stage]:
+    """The stages of ``cdpr-eval all`` (and of one experiment): each experiment's
+    evaluation runs (controller x trajectory x condition) for its controllers ``runs[name]``."""
+    from cdpr_ros.evaluation.experiments import (
+        AUTHORS_MODELS,
+        BOTH_PLANTS,
+        CONDITIONS,
+        PAPER_SPIRAL_POINTS,
+        SWEEP_DTS,
+    )
+    from cdpr_ros.evaluation.robust_targets import TARGETS
+    from cdpr_ros.rl.manifest import read_manifest
+
+    trajectories = len(PAPER_TRAJECTORIES)
+    per_controller = {
+        "paper": trajectories, "tracking": trajectories,
+        "sweep": len(BOTH_PLANTS) * len(SWEEP_DTS) * 2,  # the circle, both protocols
+        "robustness": len(BOTH_PLANTS) * len(CONDITIONS) * trajectories,
+        "metrics": trajectories + 1,  # waypoint on each, timed on the circle
+        "physical-limit": (len(CONDITIONS) + 1) * trajectories,
+        "robust-targets": len(TARGETS) * trajectories,
+        "paper-table": len(PAPER_SPIRAL_POINTS) * trajectories}
+    stages = []
+    for name, who in runs.items():
+        if name == "metrics":
+            who = [c for c in who if c in read_manifest()["policies"]]
+        total = per_controller[name] * len(who)
+        if name == "paper-table":
+            total += len(AUTHORS_MODELS) * trajectories
+        stages.append(Stage(name, total))
+    return stages
+
+
 def _cmd_tune(args: argparse.Namespace) -> int:
     import yaml
 
@@ -80,15 +114,21 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     robot = load_robot(args.robot)
     out = args.out or default_gains_file(args.controller)
     table = {}
-    for dt in args.dt:
-        start = (load_table(GAIN_TYPES[args.controller], None, dt) if args.start == "table"
-                 else None)
-        gains, cost = tune(args.controller, robot, dt, args.mode, start=start,
-                           max_evals=args.evals, objective=args.objective,
-                           restarts=args.restarts)
-        print(f"{args.controller} dt={dt:g} s: kp={gains.kp:.3f} ki={gains.ki:.3f} "
-              f"kd={gains.kd:.3f} (tuning cost {cost:.5f} m)", flush=True)
-        table[dt] = (gains, cost)
+    # cost evaluations per dt: at most the budget of each Nelder-Mead run
+    stages = [Stage(f"{args.controller} dt={dt:g} s", args.evals * (1 + args.restarts),
+                    "evaluations") for dt in args.dt]
+    with Progress("cdpr-eval tune", stages) as progress:
+        for dt, stage in zip(args.dt, stages, strict=True):
+            with progress.stage(stage.name):
+                start = (load_table(GAIN_TYPES[args.controller], None, dt)
+                         if args.start == "table" else None)
+                gains, cost = tune(args.controller, robot, dt, args.mode, start=start,
+                                   max_evals=args.evals, objective=args.objective,
+                                   restarts=args.restarts)
+                progress.finish()  # converged, or its restarts stopped early
+                progress.note(f"kp={gains.kp:.3f} ki={gains.ki:.3f} kd={gains.kd:.3f} "
+                              f"(tuning cost {cost:.5f} m)")
+            table[dt] = (gains, cost)
     save_gains(out, table, args.mode)
     if args.objective != "both" or args.restarts or args.start != "default":
         data = yaml.safe_load(out.read_text())
@@ -105,10 +145,15 @@ def _cmd_tune(args: argparse.Namespace) -> int:
 def _cmd_table(args: argparse.Namespace) -> int:
     robot = load_robot(args.robot)
     protocols = ["waypoint", "timed"] if args.protocol == "both" else [args.protocol]
-    for protocol in protocols:
-        md = write_protocol_table(args.out, protocol, args.controllers, args.trajectories,
-                                  args.dt, args.mode, robot, args.gains, args.points,
-                                  plots=not args.no_plots)
+    runs = len(args.controllers) * len(args.trajectories)
+    tables = []
+    with Progress("cdpr-eval table", [Stage(p, runs) for p in protocols]) as progress:
+        for protocol in protocols:
+            with progress.stage(protocol):
+                tables.append(write_protocol_table(
+                    args.out, protocol, args.controllers, args.trajectories, args.dt,
+                    args.mode, robot, args.gains, args.points, plots=not args.no_plots))
+    for md in tables:  # the tables at the end, after the progress
         print(md.read_text())
     return 0
 
@@ -120,23 +165,27 @@ def _cmd_results(args: argparse.Namespace) -> int:
     run_all = args.command == "all"
     authors, plan = paper_table_plan(os.environ) if run_all else (None, "")
     names = list(EXPERIMENTS) if run_all else [args.command]
-    for name in names:
-        print(f"== {name}: {', '.join(controllers)}", flush=True)
-        EXPERIMENTS[name](out, controllers, args.mode)
+    from cdpr_ros.evaluation.physical_limit import physical_limit_table
+    from cdpr_ros.evaluation.robust_targets import DEFAULT_CONTROLLERS, robust_targets_table
+
+    runs = {name: controllers for name in names}
     if run_all:
-        from cdpr_ros.evaluation.physical_limit import physical_limit_table
-
-        limit = args.controllers or PHYSICAL_LIMIT_CONTROLLERS
-        print(f"== physical-limit: {', '.join(limit)}", flush=True)
-        physical_limit_table(out, limit, args.mode)
-        from cdpr_ros.evaluation.robust_targets import DEFAULT_CONTROLLERS, robust_targets_table
-
-        robust = args.controllers or DEFAULT_CONTROLLERS
-        print(f"== robust-targets: {', '.join(robust)}", flush=True)
-        robust_targets_table(out, robust, args.mode)
-        print(plan, flush=True)
+        runs["physical-limit"] = args.controllers or PHYSICAL_LIMIT_CONTROLLERS
+        runs["robust-targets"] = args.controllers or DEFAULT_CONTROLLERS
         if authors is not None:
-            paper_exact_table(out, authors, args.controllers or PAPER_EXACT_CONTROLLERS)
+            runs["paper-table"] = args.controllers or PAPER_EXACT_CONTROLLERS
+        print(plan, flush=True)
+    with Progress(f"cdpr-eval {args.command}", results_plan(runs)) as progress:
+        for name, who in runs.items():
+            with progress.stage(name):
+                if name in EXPERIMENTS:
+                    EXPERIMENTS[name](out, who, args.mode)
+                elif name == "physical-limit":
+                    physical_limit_table(out, who, args.mode)
+                elif name == "robust-targets":
+                    robust_targets_table(out, who, args.mode)
+                elif authors is not None:
+                    paper_exact_table(out, authors, who)
     for md in ("paper_table.md", "tracking_table.md"):
         if (out / md).is_file() and set(names) & {"paper", "tracking"}:
             print((out / md).read_text())
@@ -147,7 +196,10 @@ def _cmd_physical_limit(args: argparse.Namespace) -> int:
     from cdpr_ros.evaluation.physical_limit import physical_limit_table
 
     args.out.mkdir(parents=True, exist_ok=True)
-    physical_limit_table(args.out, args.controllers, args.mode)
+    plan = results_plan({"physical-limit": args.controllers})
+    with Progress("cdpr-eval physical-limit", plan) as progress, \
+            progress.stage("physical-limit"):
+        physical_limit_table(args.out, args.controllers, args.mode)
     print((args.out / "physical_limit.md").read_text())
     return 0
 
@@ -156,7 +208,11 @@ def _cmd_robust_targets(args: argparse.Namespace) -> int:
     from cdpr_ros.evaluation.robust_targets import DEFAULT_CONTROLLERS, robust_targets_table
 
     args.out.mkdir(parents=True, exist_ok=True)
-    robust_targets_table(args.out, args.controllers or DEFAULT_CONTROLLERS, args.mode)
+    controllers = args.controllers or DEFAULT_CONTROLLERS
+    plan = results_plan({"robust-targets": controllers})
+    with Progress("cdpr-eval robust-targets", plan) as progress, \
+            progress.stage("robust-targets"):
+        robust_targets_table(args.out, controllers, args.mode)
     print((args.out / "robust_targets.md").read_text())
     return 0
 
@@ -308,9 +364,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 @interruptible("cdpr-eval")
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
     args = build_parser().parse_args(argv)
     try:
-        return args.func(args)
+        with invoked_as(command_line("cdpr-eval", argv)):  # recorded in every results file
+            return args.func(args)
     except (FileNotFoundError, ValueError, PolicyError) as exc:
         print(f"cdpr-eval: {exc}", file=sys.stderr)
         return 2

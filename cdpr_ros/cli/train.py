@@ -77,18 +77,32 @@ def tune_main(argv: list[str]) -> int:
         NoCompletedTrialError,
         TuneError,
         display_url,
+        trial_stage,
         tune,
         worker_id,
     )
+    from cdpr_ros.progress import Progress, Stage
 
     def announce(study: Any, url: str, seed: int) -> None:
         print(f"study {study.study_name} in {display_url(url)}: {len(study.trials)} trials so "
               f"far; worker {worker_id()} runs {args.trials} with sampler seed {seed} "
               f"(objective {OBJECTIVE}, minimized)", flush=True)
 
+    # a stage per trial of this worker, in training steps (the config's unless --timesteps)
+    steps = args.timesteps
+    if steps is None and args.config.is_file():
+        from cdpr_ros.rl.training import TrainSpec
+
+        try:
+            steps = TrainSpec.from_yaml(args.config).total_timesteps
+        except (TypeError, ValueError):
+            steps = None  # tune() says what is wrong with it
+    stages = [Stage(trial_stage(k), max(steps or 1, 1), "steps")
+              for k in range(1, max(args.trials, 0) + 1)]
     try:
-        result = tune(args.config, args.study, args.storage, args.trials, args.timesteps,
-                      args.seed, args.evaluations, args.log_dir, args.threads, announce)
+        with Progress("cdpr-train tune", stages):
+            result = tune(args.config, args.study, args.storage, args.trials, args.timesteps,
+                          args.seed, args.evaluations, args.log_dir, args.threads, announce)
     except TuneError as exc:
         print(f"cdpr-train tune: {exc}", file=sys.stderr)
         return 2

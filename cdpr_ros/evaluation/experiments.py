@@ -11,12 +11,12 @@ authors' order, with the paper's point counts, and our controllers beside them.
 
 from __future__ import annotations
 
-import json
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from cdpr_ros import progress
 from cdpr_ros.control.base import Controller
 from cdpr_ros.evaluation.foreign import (
     OBSERVATION_LAYOUTS,
@@ -24,12 +24,14 @@ from cdpr_ros.evaluation.foreign import (
     load_foreign_controller,
     weights_sha256,
 )
+from cdpr_ros.evaluation.policy_metrics import policy_metrics
 from cdpr_ros.evaluation.protocols import run_in_authors_order, run_timed
 from cdpr_ros.evaluation.reporting import markdown_table, millimetres, write_table
 from cdpr_ros.evaluation.runs import evaluate, make_controller
 from cdpr_ros.model.dynamics import Realism
 from cdpr_ros.model.robot import RobotDescription, load_robot
 from cdpr_ros.plotting import pyplot
+from cdpr_ros.provenance import png_metadata, write_results
 from cdpr_ros.reference.trajectories import (
     DEFAULT_PERIODS,
     PAPER_TRAJECTORIES,
@@ -135,12 +137,18 @@ def paper_table(out: Path, controllers: list[str], mode: str) -> dict:
         "TD3 without action noise, so td3 and our real ddpg are both set beside it.",
         TUNED_NOTE,
     ]
-    write_table(out / "paper_table", table,
-                [("controller", "controller"), ("trajectory", "trajectory"),
-                 ("rms_m", "RMS (m)"), ("paper_rms_m", "paper RMS (m)"), ("max_m", "max (m)"),
-                 ("sim_time_s", "sim time (s)"), ("reached", "reached")],
-                "Table 1: waypoint protocol, dt = 0.1 s", table["notes"])
+    write_table(out / "paper_table", table, paper_table_markdown)
     return table
+
+
+def paper_table_markdown(table: dict[str, Any]) -> str:
+    """results/paper_table.md from its JSON."""
+    return markdown_table(table["rows"],
+                          [("controller", "controller"), ("trajectory", "trajectory"),
+                           ("rms_m", "RMS (m)"), ("paper_rms_m", "paper RMS (m)"),
+                           ("max_m", "max (m)"), ("sim_time_s", "sim time (s)"),
+                           ("reached", "reached")],
+                          "Table 1: waypoint protocol, dt = 0.1 s", table["notes"])
 
 
 def tracking_table(out: Path, controllers: list[str], mode: str) -> dict:
@@ -157,12 +165,17 @@ def tracking_table(out: Path, controllers: list[str], mode: str) -> dict:
         "(cdpr_ros.rl.residual_task).",
         TUNED_NOTE,
     ]
-    write_table(out / "tracking_table", table,
-                [("controller", "controller"), ("trajectory", "trajectory"),
-                 ("period_s", "period (s)"), ("rms_m", "RMS (m)"), ("max_m", "max (m)"),
-                 ("saturation_share", "saturated share")],
-                "Timed tracking, 10 Hz", table["notes"])
+    write_table(out / "tracking_table", table, tracking_table_markdown)
     return table
+
+
+def tracking_table_markdown(table: dict[str, Any]) -> str:
+    """results/tracking_table.md from its JSON."""
+    return markdown_table(table["rows"],
+                          [("controller", "controller"), ("trajectory", "trajectory"),
+                           ("period_s", "period (s)"), ("rms_m", "RMS (m)"),
+                           ("max_m", "max (m)"), ("saturation_share", "saturated share")],
+                          "Timed tracking, 10 Hz", table["notes"])
 
 
 def dt_sweep(out: Path, controllers: list[str], mode: str,
@@ -184,7 +197,7 @@ def dt_sweep(out: Path, controllers: list[str], mode: str,
               "notes": ["Each policy runs unchanged at every dt (it was trained at one dt, in "
                         "the fine plant); in the paper plant it is a sim-to-sim transfer.",
                         TUNED_NOTE]}
-    (out / "dt_sweep.json").write_text(json.dumps(result, indent=2) + "\n")
+    write_results(out / "dt_sweep.json", result)
     _plot_sweep(out / "dt_sweep.png", rows, controllers, plants)
     return result
 
@@ -211,7 +224,7 @@ def _plot_sweep(path: Path, rows: list[dict], controllers: list[str],
             ax.grid(True, which="both", alpha=0.4)
             ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
+    fig.savefig(path, dpi=90, metadata=png_metadata())
     plt.close(fig)
 
 
@@ -229,45 +242,20 @@ def robustness(out: Path, controllers: list[str], mode: str,
                                 realism=realism)
             rows += [{"plant": plant, "condition": label, **row} for row in table["rows"]]
     result = {"protocol": "waypoint", "dt": 0.1, "plants": list(plants), "rows": rows}
-    write_table(out / "robustness", result,
-                [("plant", "plant"), ("condition", "condition"), ("controller", "controller"),
-                 ("trajectory", "trajectory"), ("rms_m", "RMS (m)"), ("max_m", "max (m)"),
-                 ("reached", "reached")],
-                f"Robustness: waypoint protocol, dt = 0.1 s, under model errors "
-                f"(plants: {', '.join(plants)})",
-                ["Each policy as trained (in the fine plant); in the paper plant it is a "
-                 "sim-to-sim transfer.", TUNED_NOTE])
+    write_table(out / "robustness", result, robustness_markdown)
     return result
 
 
-def measure_metrics(policy: str, mode: str = "fine") -> dict[str, float]:
-    """The manifest's metrics of one policy (name or zip path): waypoint RMS on the three
-    trajectories and timed RMS on the circle, at dt = 0.1 s (m, rounded to 1 um)."""
-    robot = load_robot()
-    waypoint, _ = evaluate([policy], list(PAPER_TRAJECTORIES), "waypoint", 0.1, mode, robot)
-    timed, _ = evaluate([policy], ["circle"], "timed", 0.1, mode, robot)
-    metrics = {f"waypoint_{r['trajectory']}_rms_m": round(r["rms_m"], 6)
-               for r in waypoint["rows"]}
-    metrics["timed_circle_rms_m"] = round(timed["rows"][0]["rms_m"], 6)
-    return metrics
-
-
-def policy_metrics(out: Path, controllers: list[str], mode: str) -> dict:
-    """Write each shipped policy's metrics into the manifest, with test thresholds (5 % and
-    0.5 mm over what was measured) that ``tests/test_policies.py`` holds the zips to."""
-    from cdpr_ros.paths import policies_dir
-    from cdpr_ros.rl.manifest import write_manifest
-
-    data = read_manifest()
-    names = [c for c in controllers if c in data["policies"]]
-    for name in names:
-        metrics = measure_metrics(name, mode)
-        entry = data["policies"][name]
-        entry["metrics"] = metrics
-        entry["thresholds"] = {k: round(v * 1.05 + 0.0005, 6) for k, v in metrics.items()}
-        print(f"{name}: {metrics}")
-    write_manifest(policies_dir(), data)
-    return data
+def robustness_markdown(result: dict[str, Any]) -> str:
+    """results/robustness.md from its JSON."""
+    return markdown_table(result["rows"],
+                          [("plant", "plant"), ("condition", "condition"),
+                           ("controller", "controller"), ("trajectory", "trajectory"),
+                           ("rms_m", "RMS (m)"), ("max_m", "max (m)"), ("reached", "reached")],
+                          f"Robustness: waypoint protocol, dt = 0.1 s, under model errors "
+                          f"(plants: {', '.join(result['plants'])})",
+                          ["Each policy as trained (in the fine plant); in the paper plant it "
+                           "is a sim-to-sim transfer.", TUNED_NOTE])
 
 
 def _authors_order_rows(label: str, controller: Controller, robot: RobotDescription,
@@ -277,6 +265,7 @@ def _authors_order_rows(label: str, controller: Controller, robot: RobotDescript
                     "spiral1": waypoints("spiral1", spiral_points),
                     "spiral2": waypoints("spiral2", spiral_points)}
     results = run_in_authors_order(controller, robot, trajectories, config)
+    progress.advance(len(results))
     return [{"controller": label, "trajectory": name,
              "spiral_points": None if name == "circle" else spiral_points, **res.summary()}
             for name, res in results.items()]
@@ -373,6 +362,7 @@ def paper_exact_table(out: Path, authors_dir: Path, controllers: list[str],
             path = path.with_suffix("")
         if not path.exists():
             models[label] = {"file": model.file, "found": False}
+            progress.advance(len(PAPER_TRAJECTORIES))  # planned, not run
             continue
         models[label] = {"file": path.relative_to(authors_dir).as_posix(), "found": True,
                          "algo": model.algo, "weights_sha256": weights_sha256(path)}
@@ -421,15 +411,20 @@ def paper_exact_table(out: Path, authors_dir: Path, controllers: list[str],
     table = {"command": command, "protocol": "waypoint, authors' order",
              "plant": "paper_exact", "dt": 0.1, "steps_per_waypoint": 32, "models": models,
              "gains": sources, "rows": rows, "notes": notes}
-    write_table(out / "paper_exact_table", table,
-                [("controller", "controller"), ("trajectory", "trajectory"),
-                 ("spiral_points", "spiral points"), ("rms_m", "RMS (mm)"),
-                 ("notebook_rms_m", "authors' notebook (mm)"), ("paper_rms_m", "paper (mm)"),
-                 ("max_m", "max (mm)"), ("sim_time_s", "sim time (s)"), ("reached", "reached")],
-                "Table 1 in the paper-exact plant, the authors' order", notes,
-                formats=dict.fromkeys(("rms_m", "notebook_rms_m", "paper_rms_m", "max_m"),
-                                      millimetres))
+    write_table(out / "paper_exact_table", table, paper_exact_markdown)
     return table
+
+
+def paper_exact_markdown(table: dict[str, Any]) -> str:
+    """results/paper_exact_table.md from its JSON."""
+    return markdown_table(
+        table["rows"],
+        [("controller", "controller"), ("trajectory", "trajectory"),
+         ("spiral_points", "spiral points"), ("rms_m", "RMS (mm)"),
+         ("notebook_rms_m", "authors' notebook (mm)"), ("paper_rms_m", "paper (mm)"),
+         ("max_m", "max (mm)"), ("sim_time_s", "sim time (s)"), ("reached", "reached")],
+        "Table 1 in the paper-exact plant, the authors' order", table["notes"],
+        formats=dict.fromkeys(("rms_m", "notebook_rms_m", "paper_rms_m", "max_m"), millimetres))
 
 
 FOREIGN_COLUMNS = [("controller", "controller"), ("protocol", "protocol"),
@@ -466,11 +461,17 @@ def evaluate_foreign(path: Path, algo: str, spaces: ForeignSpaces,
              "observation": f"{spaces.obs_dim}-D ({OBSERVATION_LAYOUTS[spaces.obs_dim]})",
              "action": spaces.action, "levels": spaces.levels,
              "spiral_points": spiral_points or 60, "rows": rows}
-    title = f"{path.name}: {algo}, {spaces.plant} plant, dt = {spaces.dt:g} s"
-    formats = dict.fromkeys(("rms_m", "max_m"), millimetres)
     if out_stem is not None:
-        write_table(out_stem, table, FOREIGN_COLUMNS, title, formats=formats)
-    return table, markdown_table(rows, FOREIGN_COLUMNS, title, formats=formats)
+        write_table(out_stem, table, foreign_markdown)
+    return table, foreign_markdown(table)
+
+
+def foreign_markdown(table: dict[str, Any]) -> str:
+    """The Markdown of :func:`evaluate_foreign`'s table."""
+    title = f"{Path(table['file']).name}: {table['algo']}, {table['plant']} plant, " \
+            f"dt = {table['dt']:g} s"
+    return markdown_table(table["rows"], FOREIGN_COLUMNS, title,
+                          formats=dict.fromkeys(("rms_m", "max_m"), millimetres))
 
 
 Experiment = Callable[[Path, list[str], str], dict]

@@ -32,6 +32,7 @@ from optuna.storages.journal import JournalFileBackend
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 
+from cdpr_ros import progress
 from cdpr_ros.evaluation.protocols import run_timed
 from cdpr_ros.model.robot import RobotDescription, load_robot
 from cdpr_ros.policy.controller import FastPolicy, PolicyController
@@ -182,6 +183,7 @@ class TrialEvalCallback(BaseCallback):
         self._next = 0
 
     def _on_step(self) -> bool:
+        progress.update(completed=self.num_timesteps)
         if self._next < len(self.steps) and self.num_timesteps >= self.steps[self._next]:
             self.trial.report(self.score(self.model), self.steps[self._next])
             self._next += 1
@@ -189,6 +191,11 @@ class TrialEvalCallback(BaseCallback):
                 self.pruned = True
                 return False
         return True
+
+
+def trial_stage(run: int) -> str:
+    """The progress stage of this worker's ``run``-th trial (1, 2, ...)."""
+    return f"trial {run}"
 
 
 def worker_id() -> str:
@@ -204,8 +211,14 @@ def make_objective(base: TrainSpec, timesteps: int, evaluations: int, log_dir: P
 
     robot = load_robot(base.robot)
     checks = [timesteps * k // evaluations for k in range(1, evaluations)]
+    runs = iter(range(1, 2**31))
 
     def objective(trial: optuna.Trial) -> float:
+        with progress.stage(trial_stage(next(runs))):
+            progress.update(doing=f"trial {trial.number} of the study")
+            return run_trial(trial)
+
+    def run_trial(trial: optuna.Trial) -> float:
         torch.set_num_threads(threads)
         spec = suggest_spec(trial, base)
         trial.set_user_attr("worker", worker_id())
@@ -227,11 +240,14 @@ def make_objective(base: TrainSpec, timesteps: int, evaluations: int, log_dir: P
             wall_time_callback(spec.wall_time_limit_s),
             tolerance_callback(spec.tolerance_curriculum, timesteps), evaluate]))
         trial.set_user_attr("steps", int(model.num_timesteps))
+        progress.update(completed=model.num_timesteps, total=model.num_timesteps)  # whole rollouts
         trial.set_user_attr("wall_time_s", round(time.monotonic() - t0, 1))
         if evaluate.pruned:
+            progress.note(f"trial {trial.number} pruned")
             raise optuna.TrialPruned(f"pruned at {model.num_timesteps} steps")
         value = score(model)
         trial.report(value, timesteps)
+        progress.note(f"trial {trial.number}: {OBJECTIVE} = {value:.6g}")
         return value
 
     return objective
@@ -372,12 +388,18 @@ def tune(config: Path, study_name: str, storage: str | None = None, trials: int 
         announce(study, url, seed)
     log_dir = Path("runs") / "optuna" / study_name if log_dir is None else log_dir
     objective = make_objective(base, steps, evaluations, log_dir, threads, seed)
+    verbosity = optuna.logging.get_verbosity()
+    if progress.is_open():  # a line per trial from the progress, not from Optuna too
+        optuna.logging.set_verbosity(optuna.logging.WARNING)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
         # a sampled config that SB3 refuses, or a run whose losses diverge, fails its trial
         # and the worker goes on
-        study.optimize(objective, n_trials=trials, catch=(ValueError, AssertionError),
-                       gc_after_trial=True)
+        try:
+            study.optimize(objective, n_trials=trials, catch=(ValueError, AssertionError),
+                           gc_after_trial=True)
+        finally:
+            optuna.logging.set_verbosity(verbosity)
     states: dict[str, int] = {}
     for t in study.get_trials(deepcopy=False):
         states[t.state.name] = states.get(t.state.name, 0) + 1

@@ -11,9 +11,10 @@ and writes ``<out>/physical_limit.{json,md}``. The model-based controller is mea
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 from cdpr_ros.evaluation.experiments import CONDITIONS
-from cdpr_ros.evaluation.reporting import write_table
+from cdpr_ros.evaluation.reporting import markdown_table, write_table
 from cdpr_ros.evaluation.runs import GainsFiles, evaluate
 from cdpr_ros.model.dynamics import Realism
 from cdpr_ros.model.robot import load_robot
@@ -36,15 +37,23 @@ def physical_limit_table(out: Path, controllers: list[str], mode: str = "fine",
                             realism=realism)
         rows += [{"plant": plant, "condition": label, **row} for row in table["rows"]]
     result = {"protocol": "timed", "dt": 0.1, "rows": rows}
-    notes = [
-        "Timed tracking at 10 Hz (circle 10 s, spirals 30 s, 2 s smooth start and stop, "
-        "scored over the trajectory plus 2 s), the gains of each tuned table for 0.1 s.",
-        "Conditions are not known to the controllers: mass error of the plant, Gaussian "
-        "position noise on what they observe, every command applied one period late.",
-    ]
-    write_table(out / "physical_limit", result,
-                [("plant", "plant"), ("condition", "condition"), ("controller", "controller"),
-                 ("trajectory", "trajectory"), ("rms_m", "RMS (m)"), ("max_m", "max (m)"),
-                 ("saturation_share", "saturated share")],
-                "Physical limit: timed tracking, dt = 0.1 s, under model errors", notes)
+    write_table(out / "physical_limit", result, physical_limit_markdown)
     return result
+
+
+NOTES = [
+    "Timed tracking at 10 Hz (circle 10 s, spirals 30 s, 2 s smooth start and stop, "
+    "scored over the trajectory plus 2 s), the gains of each tuned table for 0.1 s.",
+    "Conditions are not known to the controllers: mass error of the plant, Gaussian "
+    "position noise on what they observe, every command applied one period late.",
+]
+
+
+def physical_limit_markdown(result: dict[str, Any]) -> str:
+    """results/physical_limit.md from its JSON."""
+    return markdown_table(result["rows"],
+                          [("plant", "plant"), ("condition", "condition"),
+                           ("controller", "controller"), ("trajectory", "trajectory"),
+                           ("rms_m", "RMS (m)"), ("max_m", "max (m)"),
+                           ("saturation_share", "saturated share")],
+                          "Physical limit: timed tracking, dt = 0.1 s, under model errors", NOTES)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
@@ -10,18 +9,15 @@ from typing import Any
 import numpy as np
 
 from cdpr_ros.plotting import pyplot
+from cdpr_ros.provenance import write_results
 
 
-def write_table(path_stem: Path, table: dict[str, Any], columns: list[tuple[str, str]],
-                title: str, notes: list[str] | None = None,
-                formats: Mapping[str, Callable[[Any], str]] | None = None) -> None:
-    """``<stem>.json`` holding ``table`` and ``<stem>.md`` with the rows as a Markdown table
-    (:func:`markdown_table`)."""
-    path_stem.parent.mkdir(parents=True, exist_ok=True)
-    path_stem.with_suffix(".json").write_text(json.dumps(table, indent=2, default=_jsonable)
-                                              + "\n")
-    path_stem.with_suffix(".md").write_text(
-        markdown_table(table["rows"], columns, title, notes, formats))
+def write_table(path_stem: Path, table: dict[str, Any],
+                markdown: Callable[[dict[str, Any]], str],
+                command: str | None = None) -> dict[str, Any]:
+    """``<stem>.json`` holding ``table`` with its provenance and ``<stem>.md``, ``markdown`` of
+    that JSON (:func:`cdpr_ros.provenance.write_results`); returns the JSON's data."""
+    return write_results(path_stem.with_suffix(".json"), table, markdown, command)
 
 
 def markdown_table(rows: list[dict[str, Any]], columns: list[tuple[str, str]], title: str,
@@ -53,14 +49,6 @@ def _fmt(value: Any) -> str:
     if isinstance(value, float):
         return f"{value:.4f}" if abs(value) < 100 else f"{value:.1f}"
     return str(value)
-
-
-def _jsonable(value: Any) -> Any:
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    raise TypeError(f"not JSON serializable: {type(value)}")
 
 
 def plot_runs(path: Path, runs: list[dict[str, Any]], title: str) -> None:

@@ -14,8 +14,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
-from cdpr_ros.evaluation.reporting import write_table
+from cdpr_ros.evaluation.reporting import markdown_table, write_table
 from cdpr_ros.evaluation.runs import GainsFiles, evaluate
 from cdpr_ros.model.dynamics import Realism
 from cdpr_ros.model.robot import load_robot
@@ -86,9 +87,15 @@ def robust_targets_table(out: Path, controllers: list[str], mode: str = "fine",
              "pid and model_based: their tuned tables' gains (fine plant) for the nearest dt; "
              "policies as shipped (trained at dt 0.1 s, fine plant)."]
     result = {"protocol": "timed", "rows": rows, "notes": notes}
-    write_table(out / "robust_targets", result,
-                [("condition", "condition"), ("plant", "plant"), ("dt", "dt (s)"),
-                 ("controller", "controller"), ("trajectory", "trajectory"),
-                 ("rms_m", "RMS (m)"), ("target_m", "target (m)"), ("met", "met")],
-                "Issue #14's targets: timed tracking under each condition", notes)
+    write_table(out / "robust_targets", result, robust_targets_markdown)
     return result
+
+
+def robust_targets_markdown(result: dict[str, Any]) -> str:
+    """results/robust_targets.md from its JSON."""
+    return markdown_table(result["rows"],
+                          [("condition", "condition"), ("plant", "plant"), ("dt", "dt (s)"),
+                           ("controller", "controller"), ("trajectory", "trajectory"),
+                           ("rms_m", "RMS (m)"), ("target_m", "target (m)"), ("met", "met")],
+                          "Issue #14's targets: timed tracking under each condition",
+                          result["notes"])

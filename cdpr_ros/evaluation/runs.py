@@ -7,12 +7,13 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from cdpr_ros import progress
 from cdpr_ros.control.base import Controller
 from cdpr_ros.control.gains import load_gains, load_table
 from cdpr_ros.control.model_based import ModelBasedController, ModelBasedGains
 from cdpr_ros.control.pid import PIDController
 from cdpr_ros.evaluation.protocols import run_timed, run_waypoints
-from cdpr_ros.evaluation.reporting import plot_runs, write_table
+from cdpr_ros.evaluation.reporting import markdown_table, plot_runs, write_table
 from cdpr_ros.model.dynamics import Realism
 from cdpr_ros.model.robot import RobotDescription
 from cdpr_ros.reference.trajectories import (
@@ -43,9 +44,9 @@ def make_controller(name: str, robot: RobotDescription, dt: float,
     if name == "model_based":
         return ModelBasedController(
             robot, load_table(ModelBasedGains, gains_file(gains, "model_based"), dt))
-    from cdpr_ros.policy.controller import PolicyController
+    from cdpr_ros.policy.factory import policy_from_name
 
-    return PolicyController.from_name(robot, name)
+    return policy_from_name(robot, name)
 
 
 def evaluate(controllers: list[str], trajectories: list[str], protocol: str, dt: float,
@@ -65,6 +66,7 @@ def evaluate(controllers: list[str], trajectories: list[str], protocol: str, dt:
     config = TaskConfig(dt=dt, mode=mode, max_steps=steps, realism=realism or Realism())
     for traj in trajectories:
         for name in controllers:
+            progress.update(doing=f"{name}, {traj}, {protocol}, dt {dt:g} s, {mode} plant")
             ctrl = make_controller(name, robot, dt, gains)
             if protocol == "waypoint":
                 pts = waypoints(traj, points if traj != "circle" else None)
@@ -84,6 +86,7 @@ def evaluate(controllers: list[str], trajectories: list[str], protocol: str, dt:
                              "actual": tres.positions, "times": tres.times,
                              "errors": tres.errors})
             rows.append(row)
+            progress.advance()
     table = {"protocol": protocol, "dt": dt, "mode": mode,
              "steps_per_waypoint": steps if protocol == "waypoint" else None, "rows": rows}
     return table, runs
@@ -100,6 +103,13 @@ def table_columns(protocol: str) -> list[tuple[str, str]]:
     return columns
 
 
+def protocol_markdown(table: dict[str, Any]) -> str:
+    """A protocol table's Markdown (``cdpr-eval table``'s ``<protocol>_table.md``)."""
+    return markdown_table(table["rows"], table_columns(table["protocol"]),
+                          f"{table['protocol']} protocol, dt = {table['dt']:g} s, "
+                          f"{table['mode']} physics")
+
+
 def write_protocol_table(out: Path, protocol: str, controllers: list[str],
                          trajectories: list[str], dt: float, mode: str,
                          robot: RobotDescription, gains: GainsFiles = None,
@@ -108,8 +118,7 @@ def write_protocol_table(out: Path, protocol: str, controllers: list[str],
     ``<out>/<protocol>_<trajectory>.png``); returns the Markdown table's path."""
     table, runs = evaluate(controllers, trajectories, protocol, dt, mode, robot, gains, points)
     stem = out / f"{protocol}_table"
-    write_table(stem, table, table_columns(protocol),
-                f"{protocol} protocol, dt = {dt:g} s, {mode} physics")
+    write_table(stem, table, protocol_markdown)
     if plots:
         for traj in trajectories:
             plot_runs(out / f"{protocol}_{traj}.png",

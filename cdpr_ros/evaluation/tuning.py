@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 from scipy.optimize import minimize
 
+from cdpr_ros import progress
 from cdpr_ros.control.base import Controller
 from cdpr_ros.control.gains import GAIN_DECIMALS
 from cdpr_ros.control.model_based import ModelBasedController, ModelBasedGains
@@ -159,6 +160,7 @@ def tune(kind: str, robot: RobotDescription, dt: float, mode: str = "fine",
 
     def cost(x: np.ndarray) -> float:
         value = tuning_cost(robot, spec.decode(base, x, dt), dt, mode, budget_s, objective)
+        progress.advance()
         return value if np.isfinite(value) else 1e3
 
     x = spec.encode(base, dt)
@@ -175,11 +177,3 @@ def tune(kind: str, robot: RobotDescription, dt: float, mode: str = "fine",
         if gained <= 1e-6:
             break
     return spec.decode(base, x, dt), best
-
-
-def tune_pid(robot: RobotDescription, dt: float, mode: str = "fine",
-             start: PIDGains | None = None, max_evals: int = 80,
-             budget_s: float = 3.2) -> tuple[PIDGains, float]:
-    """:func:`tune` for the PID."""
-    gains, cost = tune("pid", robot, dt, mode, start, max_evals, budget_s)
-    return gains, cost

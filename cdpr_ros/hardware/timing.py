@@ -8,16 +8,17 @@ A byte on the wire is 10 bits (start, 8 data, stop). Per cycle with ``n`` drives
 
 USB-serial adapters add their own latency on top (an FTDI chip buffers up to its
 ``latency_timer``, 16 ms by default: set it to 1 ms). ``python -m cdpr_ros.hardware.timing``
-writes ``results/servo_bus_timing.json`` and ``.md``.
+writes ``results/servo_bus_timing.json`` (``rows``: :func:`table`) and ``.md``.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
+import sys
 from pathlib import Path
 
-from cdpr_ros.hardware.dynamixel_bus import BAUDRATES, PRESENT_BLOCK
+from cdpr_ros.hardware.dynamixel_table import BAUDRATES, PRESENT_BLOCK
+from cdpr_ros.provenance import command_line, write_results
 
 BITS_PER_BYTE = 10
 SYNC_HEADER = 14  # header 4, id, length 2, instruction, address 2, data length 2, CRC 2
@@ -69,17 +70,21 @@ def markdown(rows: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def markdown_file(data: dict) -> str:
+    """``results/servo_bus_timing.md`` from its JSON."""
+    return (f"Servo bus wire time per control cycle, {data['drives']} drives "
+            "(`python -m cdpr_ros.hardware.timing`)\n\n" + markdown(data["rows"]))
+
+
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("results"), help="output folder")
     parser.add_argument("--drives", type=int, default=4)
     args = parser.parse_args(argv)
     rows = table(args.drives)
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "servo_bus_timing.json").write_text(json.dumps(rows, indent=2) + "\n")
-    (args.out / "servo_bus_timing.md").write_text(
-        f"Servo bus wire time per control cycle, {args.drives} drives "
-        "(`python -m cdpr_ros.hardware.timing`)\n\n" + markdown(rows))
+    write_results(args.out / "servo_bus_timing.json", {"drives": args.drives, "rows": rows},
+                  markdown_file, command_line("python -m cdpr_ros.hardware.timing", argv))
     print(markdown(rows), end="")
     return 0
 

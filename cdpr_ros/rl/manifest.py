@@ -122,9 +122,6 @@ def register_policy(
     if curve:
         entry["curve"] = curve
     data = read_manifest(directory)
-    old = data["policies"].get(name, {})
-    if old.get("thresholds"):
-        entry["thresholds"] = old["thresholds"]
     data["policies"][name] = entry
     write_manifest(directory, data)
     return entry
