@@ -10,7 +10,16 @@ SHELL := /bin/bash
 PYTHON ?= python3
 VENV ?= .venv
 VPY := $(VENV)/bin/python
+# Inputs (runtime, build, test; each line pinned) and their full resolve with hashes, made by
+# `make lock` with uv (pinned below, in its own venv under build/) for CPython 3.11 on Linux
+# x86_64. torch's CPU build is no PyPI file: uv takes it from TORCH_WHEELS (pip's find-links on
+# these machines), and the lock names that folder for pip. LOCK_ARGS=--upgrade moves every pin
+# that the inputs leave free; otherwise the lock's versions are kept.
 REQS := requirements/base.txt requirements/build.txt requirements/test.txt
+LOCK := requirements/lock.txt
+UV_VERSION := 0.13.8
+LOCK_VENV := build/lock-tools
+TORCH_WHEELS ?= /opt/wheels
 MSG_SRCS := $(wildcard msg_defs/msg/*.msg) $(wildcard msg_defs/srv/*.srv) msg_defs/CMakeLists.txt msg_defs/package.xml \
             tools/build_msgs.sh tools/fix_wheel_cmake.py
 LINT_PATHS := $(wildcard cdpr_ros sim_node tests tools bench launch) setup.py
@@ -19,13 +28,14 @@ STAMP_DEPS := $(VENV)/.stamp-deps
 STAMP_DEV := $(VENV)/.stamp-develop
 STAMP_MSGS := $(VENV)/.stamp-msgs
 
-.PHONY: help setup demo test lint pytest bench soak clean distclean
+.PHONY: help setup lock demo test lint pytest bench soak clean distclean
 
 help:
 	@echo "make demo   - run the simulated robot graph"
 	@echo "make test   - lint + tests"
 	@echo "make setup  - only create/update $(VENV) and build cdpr_msgs"
-	@echo "make lint   - ruff check, mypy on the core (pyproject.toml [tool.mypy])"
+	@echo "make lock   - re-resolve $(LOCK) (hashes) from requirements/{base,build,test}.txt"
+	@echo "make lint   - ruff check, mypy on every product module (pyproject.toml [tool.mypy])"
 	@echo "make bench  - speed benchmarks (controller compute, the closed loop against bare rclpy,"
 	@echo "              policy inference, env throughput, servo round trip, training throughput,"
 	@echo "              the recorder beside a 1 kHz loop) -> results/bench.*, loop.*,"
@@ -38,11 +48,23 @@ setup: $(STAMP_DEPS) $(STAMP_DEV) $(STAMP_MSGS)
 $(VPY):
 	$(PYTHON) -m venv $(VENV)
 
-# Runtime, build and test requirements in one resolve, so pins can't drift apart.
-$(STAMP_DEPS): $(REQS) | $(VPY)
-	$(VPY) -m pip install -q --upgrade pip
-	$(VPY) -m pip install -q $(addprefix -r ,$(REQS))
+# Runtime, build and test requirements from their one locked resolve, every file checked against
+# its hash; reruns when the lock changes (a changed input without `make lock` fails
+# tests/test_requirements.py). The lock's pip first: the venv's bundled one takes twice as long
+# over the lock (177 s against 94 s on a fresh venv here).
+$(STAMP_DEPS): $(LOCK) | $(VPY)
+	$(VPY) -m pip install -q --require-hashes --no-deps \
+	  -r <(awk '/^pip==/ {p = 1; print; next} p && /^ / {print; next} {p = 0}' $(LOCK))
+	$(VPY) -m pip install -q --require-hashes -r $(LOCK)
 	touch $@
+
+lock:
+	test -x $(LOCK_VENV)/bin/uv || { $(PYTHON) -m venv $(LOCK_VENV) && \
+	  $(LOCK_VENV)/bin/pip install -q uv==$(UV_VERSION); }
+	env -u UV_INDEX -u UV_INDEX_URL -u UV_DEFAULT_INDEX -u UV_EXTRA_INDEX_URL -u UV_FIND_LINKS \
+	  $(LOCK_VENV)/bin/uv pip compile --quiet --no-config --python-version 3.11 \
+	  --python-platform x86_64-manylinux_2_28 --find-links $(TORCH_WHEELS) --emit-find-links \
+	  --generate-hashes --custom-compile-command 'make lock' $(LOCK_ARGS) -o $(LOCK) $(REQS)
 
 # Editable install: console scripts land in $(VENV)/bin (PEP 660; setup.cfg's lib/cdpr_ros
 # script dir applies to colcon's `setup.py install` only). The editable finder maps the top-level
@@ -82,11 +104,14 @@ lint: $(STAMP_DEPS)
 	$(VENV)/bin/ruff check $(LINT_PATHS)
 	$(VENV)/bin/mypy
 
+# Two workers: the DDS tests one at a time on one of them (tests/conftest.py puts them in one
+# xdist group), the ROS-free ones beside them on the other, as CI's CPU hog sits beside them.
 pytest: setup
-	$(VPY) -m pytest tests -q --durations=15
+	$(VPY) -m pytest tests -q --durations=15 -n 2 --dist loadgroup
 
 test: setup
 	$(MAKE) --no-print-directory lint
+	$(VENV)/bin/mkdocs build --strict   # docs/ -> build/docs; a warning (broken link) fails
 	$(MAKE) --no-print-directory pytest
 
 clean:

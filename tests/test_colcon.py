@@ -52,12 +52,17 @@ def colcon_ws(tmp_path_factory):
         'CMAKE_PREFIX_PATH': str(VENV),
         'PATH': f'{VENV / "bin"}{os.pathsep}{env.get("PATH", "")}',
         'COLCON_HOME': str(ws / 'colcon_home'),  # no user defaults/mixins
+        # one compiler at a time: `make test` runs this beside the real-time graph tests
+        # (tests/conftest.py), where it may take one core as CI's CPU hog does, not two
+        # (MAKEFLAGS: colcon passes the build tool no -j of its own; cmake --build takes
+        # CMAKE_BUILD_PARALLEL_LEVEL, for make and ninja alike)
+        'MAKEFLAGS': '-j1', 'CMAKE_BUILD_PARALLEL_LEVEL': '1',
     })
     if shutil.which('ninja'):
         env['CMAKE_GENERATOR'] = 'Ninja'
     cmd = [
         str(colcon), '--log-base', str(ws / 'log'),
-        'build',
+        'build', '--parallel-workers', '1',
         '--base-paths', str(REPO), str(REPO / 'msg_defs'),
         '--build-base', str(ws / 'build'),
         '--install-base', str(ws / 'install'),
