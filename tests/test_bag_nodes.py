@@ -22,6 +22,7 @@ import numpy as np
 import pytest
 import yaml
 from _bag_helpers import embedded_typestore, spun_node
+from _dds_log import node_lines
 from cdpr_msgs.msg import EndEffectorState
 from geometry_msgs.msg import Twist
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -939,7 +940,7 @@ def test_bad_input_is_one_line_and_exit_1(tmp_path, ros_env):
     procs = {what: start(exe, ros_env, params) for what, (exe, params) in cases.items()}
     for what, proc in procs.items():
         out, _ = proc.communicate(timeout=30)
-        lines = [line for line in out.splitlines() if line.strip()]
+        lines = node_lines(out)
         assert proc.returncode == 1, (what, out)
         assert len(lines) == 1 and what in lines[0] and "error" in lines[0], (what, out)
     assert not (tmp_path / "new").exists() and not (tmp_path / "n2").exists()

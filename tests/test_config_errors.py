@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 import yaml
+from _dds_log import node_lines
 
 from cdpr_ros.orchestration.graph import Graph, GraphClient, NodeProcess, executable, wait_until
 from cdpr_ros.paths import config_dir
@@ -24,7 +25,7 @@ def run(name: str, env: dict[str, str], *ros_args: str) -> subprocess.CompletedP
 
 
 def error_lines(out: subprocess.CompletedProcess) -> list[str]:
-    return [line for line in out.stderr.splitlines() if "error" in line.lower()]
+    return [line for line in node_lines(out.stderr) if "error" in line.lower()]
 
 
 @pytest.mark.parametrize("node", ["sim_node", "pid_controller", "trajectory_publisher"])
