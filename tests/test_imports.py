@@ -241,10 +241,10 @@ def test_no_import_cycles_among_layers():
     assert "cdpr_ros.model" in layers["cdpr_ros.rl"]
     assert "cdpr_ros.model" in layers["sim_node"]
     assert layers["cdpr_ros.estimation"] <= {"cdpr_ros.model"}  # the estimator: model only
-    # the servo bus: model (and safety), the package's data paths and the results files'
-    # provenance record (hardware.timing writes one), nothing ROS
+    # the servo bus: model (and safety), the package's data paths, its YAML files' reader and
+    # the results files' provenance record (hardware.timing writes one), nothing ROS
     assert layers["cdpr_ros.hardware"] <= {"cdpr_ros.model", "cdpr_ros.safety", "cdpr_ros.paths",
-                                           "cdpr_ros.provenance"}
+                                           "cdpr_ros.config_file", "cdpr_ros.provenance"}
     cycle = find_cycle(layers)
     assert cycle is None, "layer cycle: " + " -> ".join(cycle or [])
 

@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from cdpr_ros.config_file import read_yaml
 from cdpr_ros.model.forward_kinematics import ForwardKinematics
 from cdpr_ros.model.kinematics import cable_lengths
 
@@ -255,12 +256,7 @@ class CableCalibration:
     def load(cls, path: str | Path, n_cables: int | None = None) -> CableCalibration:
         """Read a calibration YAML; errors name the file (and the field)."""
         path = Path(path)
-        if not path.is_file():
-            raise FileNotFoundError(f"cable calibration file not found: {path}")
-        try:
-            data = yaml.safe_load(path.read_text())
-        except yaml.YAMLError as exc:
-            raise ValueError(f"cable calibration {path} is not valid YAML: {exc}") from exc
+        data = read_yaml(path, "cable calibration")
         try:
             calibration = cls.from_dict(data)
         except (TypeError, ValueError) as exc:

@@ -9,8 +9,7 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-import yaml
-
+from cdpr_ros.config_file import read_yaml
 from cdpr_ros.hardware.drum import DEFAULT_DRUM_RADIUS, Drum, drums_for
 from cdpr_ros.hardware.dynamixel_table import (
     BAUDRATES,
@@ -136,12 +135,7 @@ class DynamixelConfig:
     def load(cls, path: str | Path | None = None) -> DynamixelConfig:
         """Read a bus YAML (None: ``config/servo_bus.yaml``); errors name the file and field."""
         path = Path(path) if path is not None else config_dir() / "servo_bus.yaml"
-        if not path.is_file():
-            raise FileNotFoundError(f"servo bus config not found: {path}")
-        try:
-            data = yaml.safe_load(path.read_text())
-        except yaml.YAMLError as exc:
-            raise ValueError(f"servo bus config {path} is not valid YAML: {exc}") from exc
+        data = read_yaml(path, "servo bus config")
         try:
             return cls.from_dict(data)
         except (TypeError, ValueError) as exc:

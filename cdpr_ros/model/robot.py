@@ -6,8 +6,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import yaml
 
+from cdpr_ros.config_file import read_yaml
 from cdpr_ros.paths import config_dir
 
 DEFAULT_ROBOT = "cdpr4"
@@ -162,12 +162,7 @@ def resolve_robot_path(name_or_path: str | Path) -> Path:
 def load_robot(name_or_path: str | Path = DEFAULT_ROBOT) -> RobotDescription:
     """Load a robot description YAML (a path, or a name like ``cdpr4``)."""
     path = resolve_robot_path(name_or_path)
-    if not path.is_file():
-        raise FileNotFoundError(f"robot description not found: {path}")
-    try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise ValueError(f"robot description {path} is not valid YAML: {exc}") from exc
+    data = read_yaml(path, "robot description")
     if not isinstance(data, dict):
         raise ValueError(f"robot description {path} must be a YAML mapping")
     try:
