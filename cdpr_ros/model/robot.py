@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from cdpr_ros.config_file import read_yaml
+from cdpr_ros.model.mechanics import EndEffectorBody, Mechanics, Transmission
 from cdpr_ros.paths import config_dir
 
 DEFAULT_ROBOT = "cdpr4"
@@ -67,6 +68,8 @@ class RobotDescription:
     target_bounds: Box | None = None  # None: the workspace (target_box)
     name: str = "cdpr"
     frame_id: str = "world"
+    # the end effector's body and the transmission: the MuJoCo plant's; default point mass
+    mechanics: Mechanics = field(default_factory=Mechanics)
 
     def __post_init__(self) -> None:
         anchors = np.asarray(self.anchors, dtype=np.float64)
@@ -107,6 +110,7 @@ class RobotDescription:
         known = {
             "anchors", "mass", "gravity", "tension_min", "tension_max", "drum_radius",
             "pulley_radius", "max_speed", "workspace", "target_bounds", "name", "frame_id",
+            "end_effector", "transmission",
         }
         unknown = set(data) - known
         if unknown:
@@ -129,10 +133,18 @@ class RobotDescription:
                 if isinstance(value, bool) or not isinstance(value, (int, float)):
                     raise ValueError(f"'{key}' must be a number, got {value!r}")
                 kwargs[key] = float(value)
+        n_cables = len(kwargs["anchors"]) if isinstance(kwargs["anchors"], list) else 0
+        end_effector = kwargs.pop("end_effector", None)
+        transmission = kwargs.pop("transmission", None)
+        kwargs["mechanics"] = Mechanics(
+            EndEffectorBody() if end_effector is None else EndEffectorBody.from_dict(
+                end_effector, n_cables),
+            Transmission() if transmission is None else Transmission.from_dict(transmission))
         return cls(**kwargs)
 
     def to_dict(self) -> dict:
-        return {
+        """The YAML fields (the mechanics only where they differ from the point mass's)."""
+        out = {
             "name": self.name,
             "frame_id": self.frame_id,
             "mass": self.mass,
@@ -149,6 +161,11 @@ class RobotDescription:
                 "max": self.target_box.high.tolist(),
             },
         }
+        if not self.mechanics.end_effector.is_default:
+            out["end_effector"] = self.mechanics.end_effector.to_dict()
+        if not self.mechanics.transmission.is_ideal:
+            out["transmission"] = self.mechanics.transmission.to_dict()
+        return out
 
 
 def resolve_robot_path(name_or_path: str | Path) -> Path:
