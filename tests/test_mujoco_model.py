@@ -47,6 +47,8 @@ def test_a_yaml_without_the_sections_is_the_point_mass():
     ({"transmission": {"cable_stiffness": 1e4}}, r"needs 'transmission.drum_inertia' > 0"),
     ({"transmission": {"pulleys": "yes"}}, r"'transmission.pulleys' must be true or false"),
     ({"transmission": {"drum_inertia": -1.0}}, r"'transmission.drum_inertia' must be finite"),
+    ({"transmission": {"drum_inertia": 1e-4, "cable_stiffness": "2.0e4"}},
+     r"'transmission.cable_stiffness' must be a number, got '2.0e4' \(YAML 1.1 reads"),
 ])
 def test_bad_mechanics_are_named(sections, message):
     with pytest.raises(ValueError, match=message):

@@ -15,7 +15,7 @@ describes the same robot as before::
                                 # at its exit point
       drum_inertia: 1.0e-4      # kg m^2 per drum: drum_inertia / drum_radius^2 at the cable
       drum_friction: 0.0        # N, Coulomb friction at the cable
-      cable_stiffness: 2.0e4    # N/m of the whole cable (EA / length): pulls when stretched,
+      cable_stiffness: 20000.0  # N/m of the whole cable (EA / length): pulls when stretched,
                                 # carries nothing when slack
       cable_damping: 0.0        # N s/m, while taut
 
@@ -35,7 +35,9 @@ import numpy as np
 def _number(data: dict, key: str, where: str, default: float, low: float = 0.0) -> float:
     value = data.get(key, default)
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ValueError(f"'{where}.{key}' must be a number, got {value!r}")
+        hint = (" (YAML 1.1 reads an exponent without its sign, 2.0e4, as a string: write "
+                "20000.0 or 2.0e+4)") if isinstance(value, str) else ""
+        raise ValueError(f"'{where}.{key}' must be a number, got {value!r}{hint}")
     if not np.isfinite(value) or value < low:
         raise ValueError(f"'{where}.{key}' must be finite and >= {low}, got {value}")
     return float(value)

@@ -14,9 +14,11 @@ The model built from a robot YAML (:func:`build_model`), per cable ``i``:
 * ideal transmission: tendon ``cable<i>`` runs from site ``exit<i>`` (the exit point) to the
   attachment; actuator ``motor<i>`` pulls it (``gear = -1``, control = tension in N, limited
   to ``[tension_min, tension_max]``);
-* ``transmission.pulleys``: the tendon wraps over cylinder ``pulley<i>`` (radius
-  ``pulley_radius``, centred at the exit point, axle horizontal and across the line to the
-  frame's centre) and leaves it on the outer side downwards, towards the drum;
+* ``transmission.pulleys``: the tendon wraps over ``pulley<i>``, a sphere of ``pulley_radius``
+  centred at the exit point, and leaves it on the outer side downwards, towards the drum. On a
+  sphere MuJoCo wraps the cable in the plane through the centre and the cable's two ends: the
+  pulley turns towards the end effector as a swivelling pulley does (a fixed cylinder would let
+  the cable slide along its axle, which no pulley allows);
 * ``transmission.drum_inertia``: the drum is slide joint ``drum<i>`` (mass ``drum_inertia /
   drum_radius**2``, no gravity, ``drum_friction`` as friction loss) that winds the cable as it
   moves down; the motor pushes it with the tension command; the cable between drum and end
@@ -118,10 +120,9 @@ def build_spec(robot: RobotDescription, physics_dt: float = 1e-3) -> mujoco.MjSp
         tendon = spec.add_tendon(name=f"cable{i}", width=0.003, rgba=[0.9, 0.9, 0.9, 1.0])
         if tr.pulleys:
             r = robot.pulley_radius
-            axle = np.cross(outward, [0.0, 0.0, 1.0])
-            spec.worldbody.add_geom(name=f"pulley{i}", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
-                                    pos=anchor, quat=_quat_z_to(axle), size=[r, 0.005, 0],
-                                    contype=0, conaffinity=0, rgba=[0.6, 0.6, 0.6, 1.0])
+            spec.worldbody.add_geom(name=f"pulley{i}", type=mujoco.mjtGeom.mjGEOM_SPHERE,
+                                    pos=anchor, size=[r, 0, 0], contype=0, conaffinity=0,
+                                    rgba=[0.6, 0.6, 0.6, 1.0])
             spec.worldbody.add_site(name=f"over{i}", pos=anchor + [0.0, 0.0, 2 * r],
                                     size=[0.002, 0, 0])
         drum_side = anchor + outward * (robot.pulley_radius if tr.pulleys else 0.0) \

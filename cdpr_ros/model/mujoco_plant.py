@@ -11,20 +11,49 @@ through the elastic cable; 0 when slack).
 
 ``position`` and ``velocity`` are the state: what is written into them (the simulator's brake)
 is where the next step starts. A step of ``dt`` is ``ceil(dt / physics_dt)`` equal MuJoCo steps.
+
+The N > 1 robots of a step run in C, in ``mujoco.rollout`` on a pool of one thread per core
+(``stepper = "rollout"``), wherever that is the loop over robots and MuJoCo steps
+(``stepper = "loop"``) bit for bit: when the plant sets nothing between MuJoCo steps (no cable
+damping, whose force it sets before each) and the model has no constraints (whose solver
+starts from a warm start that a rollout does not hand back). Elsewhere, and for one robot
+(nothing to run in parallel; a simulator steps one MuJoCo step at a time), the loop runs.
+:meth:`MujocoPlant.save_state` / :meth:`MujocoPlant.restore_state` put robots back exactly
+where they were (an env's step undone at the bounds).
 """
 
 from __future__ import annotations
 
 import copy
+import os
+from typing import Literal
 
 import mujoco
 import numpy as np
+from mujoco import rollout
 
 from cdpr_ros.model.dynamics import Realism, sub_steps
 from cdpr_ros.model.mujoco_model import CableModel, build_model
 from cdpr_ros.model.robot import RobotDescription
 
 IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
+PHYSICS = mujoco.mjtState.mjSTATE_FULLPHYSICS.value  # what a rollout starts from and returns
+INPUTS = mujoco.mjtState.mjSTATE_USER.value  # what it holds during a step (ctrl, applied forces)
+EXACT = mujoco.mjtState.mjSTATE_INTEGRATION.value  # all that the next step depends on
+Stepper = Literal["rollout", "loop"]
+
+
+def constraint_free(model: mujoco.MjModel) -> bool:
+    """Whether no constraint can ever be active in ``model`` (no contacts, equalities, limits,
+    friction loss or flexes): then a step does not depend on the solver's warm start."""
+    disabled = model.opt.disableflags
+    if disabled & mujoco.mjtDisableBit.mjDSBL_CONSTRAINT:
+        return True
+    contacts = not disabled & mujoco.mjtDisableBit.mjDSBL_CONTACT and (
+        model.npair > 0 or (np.any(model.geom_contype) and np.any(model.geom_conaffinity)))
+    return not (contacts or model.neq or model.nflex or np.any(model.jnt_limited)
+                or np.any(model.tendon_limited) or np.any(model.dof_frictionloss)
+                or np.any(model.tendon_frictionloss))
 
 
 def tilt_of(quaternion: np.ndarray) -> np.ndarray:
@@ -34,6 +63,15 @@ def tilt_of(quaternion: np.ndarray) -> np.ndarray:
     norm2 = np.sum(q * q, axis=-1)
     zz = 1.0 - 2.0 * (x * x + y * y) / norm2  # R[2, 2]
     return np.arccos(np.clip(zz, -1.0, 1.0))
+
+
+def tendon_arms(model: mujoco.MjModel, data: mujoco.MjData, tendons: np.ndarray,
+                dofs: np.ndarray) -> np.ndarray:
+    """d(length of ``tendons[j]``)/d(``dofs[j]``) after ``mj_tendon`` (its sparse Jacobian)."""
+    jac = np.zeros((model.ntendon, model.nv))
+    mujoco.mju_sparse2dense(jac, data.ten_J, model.ten_J_rownnz, model.ten_J_rowadr,
+                            model.ten_J_colind)
+    return jac[tendons, dofs]
 
 
 class MujocoPlant:
@@ -76,6 +114,11 @@ class MujocoPlant:
         self.cable_tensions = np.zeros((n, k))
         self.applied = np.zeros((n, k))
         self._queue: list[np.ndarray] = []
+        # how a step runs N > 1 robots (module docstring); "loop" may be set for any model
+        self.stepper: Stepper = ("rollout" if self.cable.dampers is None
+                                 and constraint_free(base) else "loop")
+        self._pool: rollout.Rollout | None = None
+        self._scratch: list[mujoco.MjData] = []
         self.reset(np.tile((robot.workspace.low + robot.workspace.high) / 2, (n, 1)))
 
     # ------------------------------------------------------------------------- mass
@@ -86,6 +129,9 @@ class MujocoPlant:
     def _set_mass(self, model: mujoco.MjModel, factor: float) -> None:
         model.body_mass[self.cable.body] = self._nominal_mass * factor
         model.body_inertia[self.cable.body] = self._nominal_inertia * factor
+        # and what MuJoCo derived from them at compile time: without this a step keeps the
+        # compiled mass matrix of a simple body (dof_M0) and only gravity sees the new mass
+        mujoco.mj_setConst(model, mujoco.MjData(model))
 
     def scale_mass(self, scale: np.ndarray, mask: np.ndarray | None = None) -> None:
         """Multiply the true mass (and inertia) of every robot, or of those where ``mask`` is
@@ -124,12 +170,16 @@ class MujocoPlant:
             data.qpos[c.qpos:c.qpos + 3] = position[i]
             data.qpos[c.qpos + 3:c.qpos + 7] = quat[i] / np.linalg.norm(quat[i])
             data.qvel[c.qvel:c.qvel + 3] = velocity[i]
-            if c.drum_qpos is not None and c.free_length is not None:
-                mujoco.mj_kinematics(model, data)
-                mujoco.mj_comPos(model, data)
-                mujoco.mj_tendon(model, data)
-                # a drum's slide moves its cable's length one for one: wind to the free length
-                data.qpos[c.drum_qpos] += c.free_length - data.ten_length[c.tendons]
+            if c.drum_qpos is not None and c.drum_qvel is not None \
+                    and c.free_length is not None:
+                for _ in range(2):  # wind each drum until its cable is at its free length
+                    mujoco.mj_kinematics(model, data)
+                    mujoco.mj_comPos(model, data)
+                    mujoco.mj_tendon(model, data)
+                    # a drum's slide moves its cable's length by its moment arm (+1 in the
+                    # model built here; a user's slide joint may point either way)
+                    data.qpos[c.drum_qpos] += (c.free_length - data.ten_length[c.tendons]) \
+                        / tendon_arms(model, data, c.tendons, c.drum_qvel)
             mujoco.mj_forward(model, data)
             self._read(int(i))
         self.applied[idx] = 0.0
@@ -199,23 +249,81 @@ class MujocoPlant:
         n_sub = sub_steps(dt, self.physics_dt)
         h = dt / n_sub
         c = self.cable
-        for i in range(self.n):
-            model, data = self.models[i], self.data[i]
+        for model in {id(m): m for m in self.models}.values():
             model.opt.timestep = h
+        for i in range(self.n):
             self._sync(i)
-            data.ctrl[c.actuators] = applied[i] / c.tension_per_ctrl
-            for _ in range(n_sub):
-                if c.dampers is not None:
-                    self._apply_damping(i)
-                mujoco.mj_step(model, data)
-            mujoco.mj_forward(model, data)  # the state's derived quantities at the step's end
+            self.data[i].ctrl[c.actuators] = applied[i] / c.tension_per_ctrl
+        if self.stepper == "rollout" and self.n > 1:
+            self._rollout(n_sub)
+        else:
+            for i in range(self.n):
+                model, data = self.models[i], self.data[i]
+                for _ in range(n_sub):
+                    if c.dampers is not None:
+                        self._apply_damping(i)
+                    mujoco.mj_step(model, data)
+        for i in range(self.n):
+            mujoco.mj_forward(self.models[i], self.data[i])  # derived quantities at the end
             self._read(i)
         self.applied = applied
 
+    def _rollout(self, n_sub: int) -> None:
+        """``n_sub`` MuJoCo steps of every robot under its ``ctrl`` in ``mujoco.rollout``."""
+        if self._pool is None:
+            threads = min(self.n, len(os.sched_getaffinity(0)))
+            self._pool = rollout.Rollout(nthread=threads)
+            self._scratch = [mujoco.MjData(self.cable.model) for _ in range(threads)]
+        base, n = self.cable.model, self.n
+        start = np.empty((n, mujoco.mj_stateSize(base, PHYSICS)))
+        warm = np.empty((n, base.nv))
+        inputs = np.empty((n, mujoco.mj_stateSize(base, INPUTS)))
+        for i, (model, data) in enumerate(zip(self.models, self.data, strict=True)):
+            mujoco.mj_getState(model, data, start[i], PHYSICS)
+            mujoco.mj_getState(model, data, inputs[i], INPUTS)
+            warm[i] = data.qacc_warmstart
+        states = np.empty((n, n_sub, start.shape[1]))
+        # every array of the shape rollout checks for (skipping its checks: ~80 us a call)
+        self._pool.rollout(self.models, self._scratch, start,
+                           np.ascontiguousarray(np.repeat(inputs[:, None], n_sub, axis=1)),
+                           control_spec=INPUTS, nstep=n_sub, initial_warmstart=warm,
+                           state=states, sensordata=np.empty((n, n_sub, base.nsensordata)),
+                           skip_checks=True)
+        for i, (model, data) in enumerate(zip(self.models, self.data, strict=True)):
+            mujoco.mj_setState(model, data, states[i, -1], PHYSICS)
+
+    def save_state(self) -> np.ndarray:
+        """Everything the next step of each robot depends on, (N, size) (with ``applied``)."""
+        size = mujoco.mj_stateSize(self.cable.model, EXACT)
+        saved = np.empty((self.n, size + self.robot.n_cables))
+        for i, (model, data) in enumerate(zip(self.models, self.data, strict=True)):
+            self._sync(i)
+            mujoco.mj_getState(model, data, saved[i, :size], EXACT)
+        saved[:, size:] = self.applied
+        return saved
+
+    def restore_state(self, saved: np.ndarray, mask: np.ndarray | None = None) -> None:
+        """Put robots (all, or where ``mask`` is true) back as :meth:`save_state` found them
+        (the mass, the delay queue and the random streams are not part of it)."""
+        size = mujoco.mj_stateSize(self.cable.model, EXACT)
+        if np.shape(saved) != (self.n, size + self.robot.n_cables):
+            raise ValueError(f"expected a saved state of shape "
+                             f"{(self.n, size + self.robot.n_cables)}, got {np.shape(saved)}")
+        idx = np.arange(self.n) if mask is None else np.flatnonzero(mask)
+        for i in idx:
+            model, data = self.models[i], self.data[i]
+            mujoco.mj_setState(model, data, saved[i, :size], EXACT)
+            mujoco.mj_forward(model, data)
+            self._read(int(i))
+            self.applied[i] = saved[i, size:]
+
     def _apply_damping(self, i: int) -> None:
-        """Cable damping while taut, never more than the spring's pull (a cable never pushes)."""
+        """Cable damping while taut, never more than the spring's pull (a cable never pushes),
+        from the cables' lengths and speeds now (after a step, MuJoCo's are the step's start)."""
         c, model, data = self.cable, self.models[i], self.data[i]
         assert c.free_length is not None and c.dampers is not None
+        mujoco.mj_fwdPosition(model, data)
+        mujoco.mj_fwdVelocity(model, data)
         stretch = data.ten_length[c.tendons] - c.free_length
         spring = model.tendon_stiffness[c.tendons] * stretch
         damping = c.cable_damping * data.ten_velocity[c.tendons]
