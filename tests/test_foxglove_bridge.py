@@ -232,6 +232,79 @@ def test_bridge_serves_the_live_graph_parameters_and_services(graph, client):
 
 
 @pytest.mark.ros
+def test_bridge_draws_the_box_turned_by_the_odometry_and_its_slack_cable(graph, client,
+                                                                        tmp_path):
+    """A box robot: the state and odometry published by hand; the scene's cube carries the
+    odometry's orientation, the cables end at the turned corners, the slack one is dashed."""
+    import yaml
+    from _foxglove_client import FoxgloveClient
+    from cdpr_msgs.msg import EndEffectorState
+    from nav_msgs.msg import Odometry
+
+    from cdpr_ros.orchestration.graph import NodeProcess, wait_until
+    from cdpr_ros.ros.contract import ODOMETRY_QOS, ODOMETRY_TOPIC, STATE_QOS, STATE_TOPIC
+    from cdpr_ros.visualization.scene import SLACK_COLOR, attachment_points_world
+
+    corners = [[-0.05, -0.05, 0.05], [0.05, -0.05, 0.05], [0.05, 0.05, 0.05],
+               [-0.05, 0.05, 0.05]]
+    data = {**ROBOT.to_dict(), "end_effector": {"size": [0.1, 0.1, 0.1],
+                                                "attachments": corners}}
+    path = tmp_path / "box.yaml"
+    path.write_text(yaml.safe_dump(data))
+    p, q = np.array([0.5, 0.1, 1.0]), np.array([0.9, 0.3, -0.2, 0.4]) / np.sqrt(1.1)
+    state, odom = EndEffectorState(), Odometry()
+    state.position.x, state.position.y, state.position.z = p
+    state.tensions = [0.0, 5.0, 5.0, 5.0]
+    odom.pose.pose.position.x, odom.pose.pose.position.y, odom.pose.pose.position.z = p
+    o = odom.pose.pose.orientation
+    o.w, o.x, o.y, o.z = q
+    states = client.publisher(EndEffectorState, STATE_TOPIC, STATE_QOS)
+    odometry = client.publisher(Odometry, ODOMETRY_TOPIC, ODOMETRY_QOS)
+    bridge = graph.add(NodeProcess("foxglove_bridge", env=graph.env, log_dir=graph.log_dir,
+                                   params={"port": 0, "discovery_period": 0.2,
+                                           "robot": str(path)}))
+    url_line = re.compile(r"Foxglove WebSocket on (ws://127\.0\.0\.1:\d+)")
+
+    def url() -> str | None:
+        found = url_line.search(bridge.log_path.read_text(errors="replace"))
+        return found.group(1) if found else None
+
+    wait_until(lambda: url() is not None, 60, "the bridge's URL in its log", graph)
+    fox = FoxgloveClient(url())
+    try:
+        fox.subscribe("/cdpr/scene")
+        scene_channel = fox.channels["/cdpr/scene"]
+
+        def turned_scene():
+            states.publish(state)
+            odometry.publish(odom)
+            for _, payload in fox.messages.get("/cdpr/scene", [])[-3:]:
+                decoded = decode_protobuf(base64.b64decode(scene_channel["schema"]),
+                                          "foxglove.SceneUpdate", payload)
+                ids = {e.id: e for e in decoded.entities}
+                if "end_effector" in ids and ids["end_effector"].cubes and abs(
+                        ids["end_effector"].cubes[0].pose.orientation.w - q[0]) < 1e-9:
+                    return ids
+            return None
+
+        ids = fox.wait(turned_scene, 30, "a scene with the box turned by the odometry")
+        (cube,) = ids["end_effector"].cubes
+        turned = cube.pose.orientation
+        np.testing.assert_allclose([turned.w, turned.x, turned.y, turned.z], q, atol=1e-12)
+        assert (cube.size.x, cube.size.y, cube.size.z) == (0.1, 0.1, 0.1)
+        taut, loose = ids["cables"].lines
+        ends = attachment_points_world(p, q, np.array(corners))
+        np.testing.assert_allclose([[v.x, v.y, v.z] for v in taut.points[1::2]], ends[1:],
+                                   atol=1e-12)
+        assert {(c.r, c.g, c.b, c.a) for c in loose.colors} == {SLACK_COLOR}
+        last = loose.points[-1]
+        np.testing.assert_allclose([last.x, last.y, last.z], ends[0], atol=1e-12)
+    finally:
+        fox.close()
+    graph.check_running()
+
+
+@pytest.mark.ros
 def test_a_port_in_use_is_one_line_and_exit_1(ros_env):
     import socket
     import subprocess

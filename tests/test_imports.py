@@ -215,7 +215,7 @@ def test_no_import_cycles_among_product_modules():
     graph = import_graph()
     assert "cdpr_ros.rl.task" in graph["cdpr_ros.rl.env"]  # the graph sees real imports
     assert "cdpr_ros.model.robot" in graph["cdpr_ros.rl.task"]
-    assert "cdpr_ros.model.simulator" in graph["sim_node.sim_node"]
+    assert "cdpr_ros.simulation.steppers" in graph["sim_node.sim_node"]
     cycle = find_cycle(graph)
     assert cycle is None, "import cycle: " + " -> ".join(cycle or [])
 

@@ -16,11 +16,12 @@ assert _spec is not None and _spec.loader is not None
 param_docs = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(param_docs)
 
-# config/*.yaml files that are not node parameter files.
+# config/*.yaml files that are not node parameter files: gains tables, the servo bus, robot
+# descriptions (robot_*.yaml) and MuJoCo model mappings (mujoco_*.yaml).
 NOT_PARAMS = {"pid_gains.yaml", "model_based_gains.yaml", "pid_gains_paper.yaml",
-              "model_based_gains_paper.yaml", "robot_cdpr4.yaml", "robot_cdpr8.yaml",
-              "servo_bus.yaml"}
-PARAM_FILES = sorted(p.name for p in CONFIG.glob("*.yaml") if p.name not in NOT_PARAMS)
+              "model_based_gains_paper.yaml", "servo_bus.yaml"}
+PARAM_FILES = sorted(p.name for p in CONFIG.glob("*.yaml")
+                     if p.name not in NOT_PARAMS and not p.name.startswith(("robot_", "mujoco_")))
 
 
 def test_every_node_has_a_table_and_a_params_file():

@@ -8,13 +8,13 @@ import pytest
 
 from cdpr_ros.model.dynamics import Plant
 from cdpr_ros.model.robot import load_robot
-from cdpr_ros.model.simulator import LockstepStepper, RealTimeStepper
 from cdpr_ros.safety.acceptance import AcceptanceConfig, CommandAcceptance, Reason
 from cdpr_ros.safety.estop import EStop
 from cdpr_ros.safety.status import Level, RecentWindow, level_of
 from cdpr_ros.safety.supervisor import SafetySupervisor
 from cdpr_ros.safety.watchdog import Watchdog
 from cdpr_ros.safety.workspace import WorkspaceGuard
+from cdpr_ros.simulation.steppers import LockstepStepper, RealTimeStepper
 
 ROBOT = load_robot()
 S = 10**9

@@ -9,7 +9,7 @@ import pytest
 
 from cdpr_ros.model.dynamics import Plant
 from cdpr_ros.model.robot import load_robot
-from cdpr_ros.model.simulator import (
+from cdpr_ros.simulation.steppers import (
     REPEAT_FIRST_STATE_S,
     Counts,
     LockstepStepper,
@@ -56,7 +56,8 @@ def test_out_of_range_tensions_are_clipped_and_counted():
     ok = stepper.check(HOLD)
     np.testing.assert_array_equal(ok.tensions, HOLD)
     assert not ok.clipped
-    assert asdict(stepper.counts) == {"commands": 2, "rejected": 0, "clipped": 1, "gaps": 0}
+    assert asdict(stepper.counts) == {"commands": 2, "rejected": 0, "clipped": 1, "gaps": 0,
+                                      "tilt_holds": 0}
 
 
 # ------------------------------------------------------------------------------ real time

@@ -5,9 +5,11 @@
   builds), the CDR bytes passed through as received (raw subscriptions, QoS adapted to the
   publishers as the bag recorder does), log time = receive time.
 * **Scene.** ``/cdpr/scene`` (``foxglove.SceneUpdate``, ``scene_rate``): the frame, the cable
-  exit points, the cables coloured by the tension the robot reports (blue at ``tension_min``,
-  red at ``tension_max``, magenta outside), the end effector, the reference's last
-  ``reference_duration`` s and the end effector's last ``trail_duration`` s.
+  exit points, each cable from its exit point to its attachment point, coloured by the tension
+  the robot reports on ``cdpr/state`` (blue at ``tension_min``, red at ``tension_max``, magenta
+  outside; below ``SLACK_TENSION``: slack, dashed, thin and white), the end effector (a box
+  turned by the orientation on ``cdpr/odometry``, or a sphere for a point), the reference's
+  last ``reference_duration`` s and the end effector's last ``trail_duration`` s.
 * **Parameters** (capability): every node's parameters as ``/<node>.<parameter>``, e.g.
   ``/command_arbiter.active_controller``; a set goes to the node's own ``set_parameters``
   service, so a refusal keeps the old value and its reason comes back as an error status.
@@ -42,8 +44,9 @@ from cdpr_ros.bags import (
 )
 from cdpr_ros.model.robot import DEFAULT_ROBOT, load_robot
 from cdpr_ros.orchestration.graph import GraphClient
-from cdpr_ros.ros.contract import SETPOINT_TOPIC, STATE_TOPIC, adapted_qos
+from cdpr_ros.ros.contract import ODOMETRY_TOPIC, SETPOINT_TOPIC, STATE_TOPIC, adapted_qos
 from cdpr_ros.ros.conversions import xyz
+from cdpr_ros.ros.odometry import pose_of
 from cdpr_ros.ros.params import Param, ParameterTable
 from cdpr_ros.ros.runner import run_node
 from cdpr_ros.ros.scheduling import SCHEDULING
@@ -52,6 +55,7 @@ from cdpr_ros.visualization.remote_parameters import coerce, parameter_name, spl
 from cdpr_ros.visualization.scene import SceneState
 
 SCENE_TOPIC = "/cdpr/scene"
+ODOMETRY_TYPE = "nav_msgs/msg/Odometry"  # the scene takes the orientation only from this type
 SUBSCRIPTION_DEPTH = 10  # a viewer wants the newest; a slow client drops in the SDK's backlog
 CALL_TIMEOUT = 3.0  # s for one parameter or service call on the graph
 TRIGGER_RESPONSE = b"bool success\nstring message\n"
@@ -107,6 +111,7 @@ class FoxgloveBridge(Node):
         self.skipped: set[str] = set()
         self.state_topic = self.resolve_topic_name(STATE_TOPIC)
         self.setpoint_topic = self.resolve_topic_name(SETPOINT_TOPIC)
+        self.odometry_topic = self.resolve_topic_name(ODOMETRY_TOPIC)
         self.scene_channel = foxglove.channels.SceneUpdateChannel(SCENE_TOPIC)
         try:
             self.server = foxglove.start_server(
@@ -151,7 +156,8 @@ class FoxgloveBridge(Node):
         channel = foxglove.Channel(topic, message_encoding="cdr", schema=foxglove.Schema(
             name=msgtype, encoding="ros2msg", data=msgdef.encode()))
         self.channels[topic] = channel
-        decode = msg_class if topic in (self.state_topic, self.setpoint_topic) else None
+        decode = msg_class if topic in (self.state_topic, self.setpoint_topic) or (
+            topic == self.odometry_topic and msgtype == ODOMETRY_TYPE) else None
         self.subs[topic] = self.create_subscription(
             msg_class, topic, partial(self._on_message, topic, decode=decode),
             adapted_qos(offered, SUBSCRIPTION_DEPTH), raw=True)
@@ -171,9 +177,16 @@ class FoxgloveBridge(Node):
             if topic == self.state_topic:
                 self.scene.on_state(now * 1e-9, xyz(msg.position))
                 if len(msg.tensions) == len(self.scene.robot.anchors):
-                    self.scene.on_tensions(msg.tensions)
+                    # the state's tensions are the real ones at the end effector (MuJoCo) or
+                    # the applied ones, which a point mass's rigid cables carry: both say slack
+                    self.scene.on_tensions(msg.tensions, msg.tensions)
             elif topic == self.setpoint_topic:
                 self.scene.on_setpoint(now * 1e-9, xyz(msg.position))
+            elif topic == self.odometry_topic:
+                try:
+                    self.scene.on_orientation(pose_of(msg)[1])
+                except ValueError as exc:  # a zero quaternion: keep the last orientation
+                    self.get_logger().warning(f"{topic}: {exc}", throttle_duration_sec=10.0)
 
     def _publish_scene(self) -> None:
         now = self.get_clock().now().nanoseconds

@@ -36,7 +36,6 @@ from cdpr_ros.hardware.drive import CableDrive, CableSample
 from cdpr_ros.hardware.drum import CableCalibration, Drum
 from cdpr_ros.hardware.servo import ServoBus, ServoBusError
 from cdpr_ros.model.robot import load_robot
-from cdpr_ros.model.simulator import GapCounter
 from cdpr_ros.ros import robot_boundary
 from cdpr_ros.ros.contract import CABLE_STATES_QOS, CABLE_STATES_TOPIC
 from cdpr_ros.ros.conversions import ns_to_stamp, stamp_to_ns
@@ -44,6 +43,7 @@ from cdpr_ros.ros.params import Param, ParameterTable, finite_vector, period_of
 from cdpr_ros.ros.robot_boundary import RobotBoundary
 from cdpr_ros.ros.runner import run_node
 from cdpr_ros.ros.scheduling import SCHEDULING
+from cdpr_ros.simulation.steppers import GapCounter
 
 BUSES = ("sim", "dynamixel")
 

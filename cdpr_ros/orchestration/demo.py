@@ -1,7 +1,8 @@
 """The demo run (``make demo``, ``python -m cdpr_ros.cli.demo``): the whole simulated graph as
 separate processes, one run, one report.
 
-Starts the robot side (``sim_node``, or with ``robot="servo"`` ``servo_driver`` and
+Starts the robot side (``sim_node`` on the point-mass plant or, with ``plant="mujoco"``, on
+MuJoCo; or with ``robot="servo"`` ``servo_driver`` and
 ``state_estimator``: :mod:`cdpr_ros.orchestration.robot_side`), pid_controller,
 policy_controller, trajectory_publisher and command_arbiter
 (installed executables, ``config/demo.yaml``), then drives segments through ROS parameters:
@@ -30,6 +31,9 @@ from cdpr_ros.orchestration.robot_side import STATUS_NAMES, robot_side_nodes
 from cdpr_ros.paths import config_dir
 from cdpr_ros.plotting import pyplot
 from cdpr_ros.reference.trajectories import DEFAULT_PERIODS, make_timed
+
+SIM_PLANTS = ("point", "mujoco")
+"""The plants the demo's sim_node can run (its ``plant`` parameter)."""
 
 
 @dataclass
@@ -233,11 +237,26 @@ class Streams:
                    diagnostics=client.collect(DiagnosticArray, "/diagnostics", deep))
 
 
+def sim_plant_params(robot: str, plant: str, mujoco_model: str) -> dict[str, str]:
+    """The sim_node parameters that pick its plant (none for the point mass, the default);
+    a plant is the simulated robot's: refused with the servo side."""
+    if plant not in SIM_PLANTS:
+        raise ValueError(f"plant {plant!r}: expected one of {', '.join(SIM_PLANTS)}")
+    if mujoco_model and plant != "mujoco":
+        raise ValueError(f"a MuJoCo model ({mujoco_model}) needs plant mujoco, not {plant}")
+    if plant == "point":
+        return {}
+    if robot != "sim":
+        raise ValueError(f"plant {plant} is sim_node's: the {robot} robot side has its own")
+    return {"plant": plant, **({"mujoco_model": mujoco_model} if mujoco_model else {})}
+
+
 def start_nodes(graph: Graph, out: Path, bag: Path, policy: str, rate: float, robot: str,
-                foxglove_port: int) -> tuple[NodeProcess, NodeProcess | None]:
-    """Start the recorder (into ``bag``), the robot side, both controllers at ``rate`` Hz, the
-    trajectory publisher, the arbiter and, if its port is free, foxglove_bridge: (recorder,
-    bridge or None)."""
+                foxglove_port: int, sim_params: dict[str, str] | None = None
+                ) -> tuple[NodeProcess, NodeProcess | None]:
+    """Start the recorder (into ``bag``), the robot side (sim_node with ``sim_params`` over
+    the params file), both controllers at ``rate`` Hz, the trajectory publisher, the arbiter
+    and, if its port is free, foxglove_bridge: (recorder, bridge or None)."""
     logs = out / "logs"
     common: dict[str, Any] = {"params_file": config_dir() / "demo.yaml", "log_dir": logs}
     # first in, last out: Graph stops in reverse order (SIGINT first), so the recorder
@@ -245,7 +264,8 @@ def start_nodes(graph: Graph, out: Path, bag: Path, policy: str, rate: float, ro
     recorder = graph.add(NodeProcess("bag_recorder", log_dir=logs, params={
         "topics": recorded_topics(policy), "output": str(bag), "storage": "mcap",
         "repeat_transient_local": True}))
-    for node in robot_side_nodes(robot, **common):
+    plant: dict[str, Any] = {"params": sim_params} if sim_params else {}  # sim only
+    for node in robot_side_nodes(robot, **common, **plant):
         graph.add(node)
     graph.add(NodeProcess("pid_controller", params={"control_rate": rate}, **common))
     graph.add(NodeProcess("policy_controller", node_name=policy,
@@ -384,14 +404,17 @@ def report(out: Path, rows: list[dict], robot: str, diagnostics: list[tuple[floa
 
 
 def run(out: Path, policy: str = "ppo_residual", duration: float = 60.0,
-        rate: float = 10.0, robot: str = "sim", foxglove_port: int = 8765) -> int:
+        rate: float = 10.0, robot: str = "sim", foxglove_port: int = 8765,
+        plant: str = "point", mujoco_model: str = "") -> int:
     """One demo run into ``out``: about ``duration`` s of segments (``policy`` for the swap,
     controllers at ``rate`` Hz, the robot side ``robot``: sim or servo, foxglove_bridge on
-    ``foxglove_port``: 0 any free port, -1 none); prints the report and returns 0."""
+    ``foxglove_port``: 0 any free port, -1 none; the sim's ``plant``: point or mujoco, with
+    ``mujoco_model`` a user's MJCF mapping); prints the report and returns 0."""
     from cdpr_ros.ros.conversions import stamp_to_ns, xyz
 
     if robot not in STATUS_NAMES:
         raise ValueError(f"robot side {robot!r}: expected one of {', '.join(STATUS_NAMES)}")
+    sim_params = sim_plant_params(robot, plant, mujoco_model)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     bag = fresh_bag_path(out)
@@ -399,9 +422,11 @@ def run(out: Path, policy: str = "ppo_residual", duration: float = 60.0,
     print(f"cdpr_ros demo: {len(segments)} segments, about {duration:.0f} s; logs in {out}")
     with GraphClient("cdpr_demo") as client, Graph() as graph:
         streams = Streams.subscribe(client)
-        recorder, bridge = start_nodes(graph, out, bag, policy, rate, robot, foxglove_port)
+        recorder, bridge = start_nodes(graph, out, bag, policy, rate, robot, foxglove_port,
+                                       sim_params)
         wait_for_inputs(client, graph, streams, policy)
-        side = "sim_node" if robot == "sim" else "servo_driver + state_estimator"
+        side = (f"sim_node ({plant} plant)" if robot == "sim"
+                else "servo_driver + state_estimator")
         print(f"graph up: {side}, pid_controller, policy_controller "
               f"({policy}), trajectory_publisher, command_arbiter; recording {bag}")
         if bridge is not None:

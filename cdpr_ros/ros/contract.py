@@ -50,6 +50,17 @@ CABLE_STATES_QOS = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE,
                               history=HistoryPolicy.KEEP_LAST,
                               durability=DurabilityPolicy.VOLATILE)
 
+# The end effector's pose and twist (nav_msgs/Odometry), beside each state: the same stamp as
+# the cdpr/state it goes with, header.frame_id = the robot's frame, child_frame_id =
+# "end_effector"; pose = position and orientation (identity for a point mass), twist in the
+# child frame (REP 105 / nav_msgs: linear = R^T v, angular = body rates). The QoS is
+# STATE_QOS's: one message per state, so a consumer pairing the two by stamp (lockstep: one
+# per period) must lose none: reliable; keep-last 5, so a stalled reader never lags behind.
+ODOMETRY_TOPIC = "cdpr/odometry"
+ODOMETRY_QOS = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE,
+                          history=HistoryPolicy.KEEP_LAST, durability=DurabilityPolicy.VOLATILE)
+ODOMETRY_CHILD_FRAME = "end_effector"
+
 
 def adapted_qos(offered: Sequence[Any], depth: int) -> QoSProfile:
     """A subscription's QoS for a topic others publish (rosbag2's adaptation, used by the bag

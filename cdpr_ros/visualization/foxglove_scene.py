@@ -8,6 +8,7 @@ from collections.abc import Sequence
 import numpy as np
 from foxglove.messages import (
     Color,
+    CubePrimitive,
     LinePrimitive,
     LinePrimitiveLineType,
     Point3,
@@ -20,7 +21,7 @@ from foxglove.messages import (
     Vector3,
 )
 
-from cdpr_ros.visualization.scene import RGBA, Entity, Lines, Spheres
+from cdpr_ros.visualization.scene import RGBA, Box, Entity, Lines, Spheres
 
 UPRIGHT = Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)
 IDENTITY = Pose(position=Vector3(x=0.0, y=0.0, z=0.0), orientation=UPRIGHT)
@@ -32,7 +33,8 @@ def scene_update(entities: Sequence[Entity], stamp_ns: int, frame_id: str) -> Sc
     return SceneUpdate(entities=[
         SceneEntity(timestamp=stamp, frame_id=frame_id, id=e.id,
                     lines=[_line(x) for x in e.lines],
-                    spheres=[s for group in e.spheres for s in _spheres(group)])
+                    spheres=[s for group in e.spheres for s in _spheres(group)],
+                    cubes=[_cube(b) for b in e.boxes])
         for e in entities])
 
 
@@ -58,3 +60,13 @@ def _spheres(group: Spheres) -> list[SpherePrimitive]:
                                       orientation=UPRIGHT),
                             size=size, color=_color(group.color))
             for c in group.centres]
+
+
+def _cube(box: Box) -> CubePrimitive:
+    w, x, y, z = (float(v) for v in box.orientation)
+    return CubePrimitive(
+        pose=Pose(position=Vector3(x=float(box.centre[0]), y=float(box.centre[1]),
+                                   z=float(box.centre[2])),
+                  orientation=Quaternion(x=x, y=y, z=z, w=w)),
+        size=Vector3(x=float(box.size[0]), y=float(box.size[1]), z=float(box.size[2])),
+        color=_color(box.color))

@@ -1,0 +1,1 @@
+"""Running a plant as a robot: the real-time and lockstep steppers and their safety holds."""
