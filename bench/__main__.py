@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from bench.mujoco_env import MUJOCO_MODELS, MUJOCO_SIZES, bench_mujoco_env, rows_markdown
 from bench.targets import FINE_4096, TARGETS
 from cdpr_ros import progress
 from cdpr_ros.progress import Progress, Stage
@@ -150,14 +151,20 @@ def _no_point_path(*_: object, **__: object) -> None:
 
 
 ENV_SIZES = (1, 64, 512, 4096)
+MUJOCO_RATES = 2 * len(MUJOCO_MODELS) * len(MUJOCO_SIZES)  # rollout and loop per row
+MUJOCO_NOTE = (" The MuJoCo plant (100 RK4 steps of 1 ms per env-step; the point-mass model and "
+               "the 10 cm box tied at its top corners): its robots in `mujoco.rollout` on one "
+               "thread per core against the Python loop over robots it replaced (in the numpy "
+               "integrator's column), N over the median env-step.")
 POLICY_ROWS = ("trpo", "ppo_track", "ppo_residual")
 """The policies of the controller table (each: its command, then its network alone)."""
 
 
 def bench_env(seconds: float) -> list[dict[str, Any]]:
     """Env-steps per second of the batched env (``CDPRVecEnv``, uniformly random actions,
-    auto-reset) at each size in both plants; the fine plant also with the numpy integrator the
-    compiled kernel replaced (``step_fine_numpy``), in the same run (#16: >= 500 k at 4096)."""
+    auto-reset) at each size in both point-mass plants; the fine plant also with the numpy
+    integrator the compiled kernel replaced (``step_fine_numpy``), in the same run (#16:
+    >= 500 k at 4096); then the MuJoCo plant's rows (:mod:`bench.mujoco_env`)."""
     from cdpr_ros.model import dynamics
     from cdpr_ros.rl.env import CDPRVecEnv
     from cdpr_ros.rl.task import TaskConfig
@@ -187,25 +194,28 @@ def bench_env(seconds: float) -> list[dict[str, Any]]:
                     dynamics.step_fine = saved
                 row["speedup"] = row["steps_per_s"] / row["numpy_steps_per_s"]
             rows.append(row)
-    return rows
+    return rows + bench_mujoco_env(seconds)
 
 
 def env_markdown(rows: list[dict[str, Any]]) -> str:
     """results/bench.md's env table."""
+    mujoco_rows = [r for r in rows if r["plant"] == "mujoco"]
     lines = ["Env-steps per second of the batched env (`CDPRVecEnv`, dt = 0.1 s, uniformly "
              "random actions, auto-reset): the fine plant (1 ms velocity-Verlet sub-steps, "
              "compiled) against its numpy integrator in the same run, and the paper plant "
-             "(Euler at dt).", "",
+             "(Euler at dt)." + (MUJOCO_NOTE if mujoco_rows else ""), "",
              "| plant | N | env-steps/s | numpy integrator | speed-up | target |",
              "|---|---|---|---|---|---|"]
     for r in rows:
+        if r["plant"] == "mujoco":
+            continue
         numpy_rate = (f"{r['numpy_steps_per_s']:.0f} | x{r['speedup']:.1f}"
                       if "numpy_steps_per_s" in r else "– | –")
         target = (f">= {TARGETS['env_fine_4096'].bound:.0f}"
                   if {"plant": r["plant"], "n": r["n"]} == dict(FINE_4096) else "–")
         lines.append(f"| {r['plant']} | {r['n']} | {r['steps_per_s']:.0f} | {numpy_rate} | "
                      f"{target} |")
-    return "\n".join(lines) + "\n"
+    return "\n".join(lines + rows_markdown(mujoco_rows)) + "\n"
 
 
 def machine() -> dict[str, Any]:
@@ -274,8 +284,8 @@ def main() -> int:
         Stage("controller compute", timings, "timings", weight=timings * args.calls * 3e-5),
         Stage("policy inference", len(policies), "policies",
               weight=len(policies) * (3.0 + 0.2 * args.repeat)),
-        Stage("env throughput", 3 * len(ENV_SIZES), "rates",
-              weight=3 * len(ENV_SIZES) * (args.env_seconds + 0.3))]
+        Stage("env throughput", 3 * len(ENV_SIZES) + MUJOCO_RATES, "rates",
+              weight=(3 * len(ENV_SIZES) + MUJOCO_RATES) * (args.env_seconds + 0.3))]
     with Progress("python -m bench", stages) as bar:
         with bar.stage("controller compute"):
             controllers = bench_controllers(args.calls)

@@ -20,7 +20,7 @@ their models' RMS by < 1e-7 m and is not modelled: the mapping is the controller
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
@@ -28,6 +28,13 @@ from cdpr_ros.model.dynamics import PLANT_MODES, Plant, Realism
 from cdpr_ros.model.kinematics import sample_feasible
 from cdpr_ros.model.robot import RobotDescription
 from cdpr_ros.reference.waypoints import within_tolerance
+
+if TYPE_CHECKING:
+    from cdpr_ros.model.mujoco_plant import MujocoPlant
+
+TASK_PLANTS: tuple[str, ...] = (*PLANT_MODES, "mujoco")
+"""What ``mode`` may name: :data:`cdpr_ros.model.plants.ALL_PLANTS`, without importing MuJoCo
+where the point-mass plants are all a task needs."""
 
 RESIDUAL_OBS_DIM = 21
 """Observation of a residual policy without the period (:mod:`cdpr_ros.rl.residual_task`)."""
@@ -41,6 +48,10 @@ BaseController = Literal["none", "model_based"]
 @dataclass(frozen=True)
 class TaskConfig:
     """Options of the reaching task. Defaults: the paper's task in the fine-physics sim.
+
+    ``mode`` names the plant (:data:`TASK_PLANTS`): a point mass (``fine``, ``paper``,
+    ``paper_exact``), or ``mujoco``, the MuJoCo model built from the robot description's
+    mechanics (its end effector, attachments and transmission; a point mass without them).
 
     ``out_of_bounds_penalty`` (0 in the paper) is subtracted on a step that leaves the bounds:
     with the paper's reward, leaving the box ends the per-step cost and is the best thing a
@@ -123,8 +134,8 @@ class TaskConfig:
             raise ValueError(f"mass_range must be in [0, 0.9), got {self.mass_range}")
         if not 0 < self.dt <= 2.0:
             raise ValueError(f"dt must be in (0, 2] s, got {self.dt}")
-        if self.mode not in PLANT_MODES:
-            raise ValueError(f"mode must be one of {PLANT_MODES}, got {self.mode!r}")
+        if self.mode not in TASK_PLANTS:
+            raise ValueError(f"mode must be one of {TASK_PLANTS}, got {self.mode!r}")
         if self.action_type not in ("continuous", "discrete"):
             raise ValueError(f"action_type must be 'continuous' or 'discrete', got "
                              f"{self.action_type!r}")
@@ -186,7 +197,9 @@ def build_observation(robot: RobotDescription, config: TaskConfig, position: np.
 
 
 class CDPRTask:
-    """N independent episodes of the reaching task over one batched :class:`Plant`."""
+    """N independent episodes of the reaching task over one batched plant: a point-mass
+    :class:`Plant`, or with ``mode="mujoco"`` a :class:`~cdpr_ros.model.mujoco_plant.MujocoPlant`
+    of the robot description's mechanics (``make_plant``)."""
 
     def __init__(
         self,
@@ -199,8 +212,16 @@ class CDPRTask:
         self.config = config or TaskConfig()
         self.n = n
         self.rng = np.random.default_rng(seed)
-        self.plant = Plant(robot, n, self.config.mode, self.config.physics_dt,
-                           self.config.realism, seed=None if seed is None else seed + 1)
+        self.plant: Plant | MujocoPlant
+        plant_seed = None if seed is None else seed + 1
+        if self.config.mode == "mujoco":
+            from cdpr_ros.model.plants import make_plant
+
+            self.plant = make_plant(robot, n, "mujoco", self.config.physics_dt,
+                                    self.config.realism, seed=plant_seed)
+        else:
+            self.plant = Plant(robot, n, self.config.mode, self.config.physics_dt,
+                               self.config.realism, seed=plant_seed)
         self.target = np.zeros((n, 3))
         self.target_velocity = np.zeros((n, 3))
         self.steps = np.zeros(n, dtype=np.int64)
@@ -318,8 +339,11 @@ class CDPRTask:
         back as they were, so that ``plant.applied`` stays the tensions that brought the robot
         where it is (what the waypoint protocol counts as saturated, what the env reports in
         ``info["tensions"]``, what latency holds first). In paper_exact mode a step that
-        reaches the target is not out of bounds (the authors' env checks the target first)."""
+        reaches the target is not out of bounds (the authors' env checks the target first).
+        On the MuJoCo plant the whole state is put back (orientation, drums, cables too)."""
         plant = self.plant
+        if not isinstance(plant, Plant):
+            return self._advance_body(plant, tensions, latency)
         old_p, old_v, old_j, old_applied = (plant.position.copy(), plant.velocity.copy(),
                                             plant.jacobian_position.copy(),
                                             plant.applied.copy())
@@ -339,6 +363,20 @@ class CDPRTask:
             plant.applied = np.where(undo, old_applied, plant.applied)
         if self.exact:  # the authors' env rebuilds its float32 state on every kept step
             self.stored32 |= ~out
+        return position, out
+
+    def _advance_body(self, plant: MujocoPlant, tensions: np.ndarray,
+                      latency: float) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`_advance` on the MuJoCo plant: a step out of bounds restores the saved state."""
+        saved = plant.save_state()
+        if latency > 0.0:
+            plant.step(plant.applied.copy(), latency)
+        plant.step(tensions, self.config.dt - latency)
+        position = plant.position.copy()
+        low, high = self.bounds
+        out = ~np.all((position >= low) & (position <= high), axis=-1)
+        if np.any(out):
+            plant.restore_state(saved, out)
         return position, out
 
     def observation(self) -> np.ndarray:
