@@ -31,9 +31,9 @@ STAMP_MSGS := $(VENV)/.stamp-msgs
 .PHONY: help setup lock demo test lint pytest bench soak clean distclean
 
 help:
-	@echo "make demo   - run the simulated robot graph"
+	@echo "make demo   - run the simulated robot graph (PLANT=mujoco: the sim on MuJoCo)"
 	@echo "make test   - lint + tests"
-	@echo "make setup  - only create/update $(VENV) and build cdpr_msgs"
+	@echo "make setup  - only create/update $(VENV), build cdpr_msgs, install GL libraries (root)"
 	@echo "make lock   - re-resolve $(LOCK) (hashes) from requirements/{base,build,test}.txt"
 	@echo "make lint   - ruff check, mypy on every product module (pyproject.toml [tool.mypy])"
 	@echo "make bench  - speed benchmarks (controller compute, the closed loop against bare rclpy,"
@@ -43,7 +43,33 @@ help:
 	@echo "make soak   - 10-minute 500 Hz soak of the graph with the recorder -> results/soak.json"
 	@echo "make clean  - remove build outputs (keeps $(VENV)); distclean also removes $(VENV)"
 
-setup: $(STAMP_DEPS) $(STAMP_DEV) $(STAMP_MSGS)
+setup: $(STAMP_DEPS) $(STAMP_DEV) $(STAMP_MSGS) gl-libs
+
+# Offscreen OpenGL for `cdpr-eval render` (MuJoCo's renderer on EGL, Mesa's software rasteriser:
+# no GPU, no display): Debian 12's packages, installed when one is missing and this runs as root;
+# otherwise (or if apt-get fails) one line says what to install, and the render test skips
+# naming what it lacks.
+# Checked on every run (dpkg-query, milliseconds): a removed library is installed again.
+GL_PACKAGES := libegl1 libopengl0 libegl-mesa0 libgl1-mesa-dri
+.PHONY: gl-libs
+gl-libs:
+	@missing=$$(for p in $(GL_PACKAGES); do \
+	  dpkg-query -W -f='$${Status}\n' "$$p" 2>/dev/null | grep -q '^install ok installed$$' \
+	    || echo "$$p"; done | xargs); \
+	if [ -z "$$missing" ]; then exit 0; fi; \
+	if ! command -v apt-get >/dev/null || ! command -v dpkg-query >/dev/null; then \
+	  echo "make setup: no apt-get/dpkg here: for cdpr-eval render install EGL and Mesa's" \
+	       "software OpenGL yourself (Debian: $$missing); its test skips without them"; \
+	elif [ "$$(id -u)" != 0 ]; then \
+	  echo "make setup: cdpr-eval render needs $$missing: run as root" \
+	       "'apt-get install -y --no-install-recommends $$missing' (its test skips without)"; \
+	else \
+	  echo "make setup: installing $$missing (offscreen OpenGL for cdpr-eval render)"; \
+	  export DEBIAN_FRONTEND=noninteractive; \
+	  { apt-get update -qq && apt-get install -y -qq --no-install-recommends $$missing \
+	      >/dev/null; } || echo "make setup: apt-get could not install $$missing; cdpr-eval" \
+	      "render says what it lacks, its test skips naming it"; \
+	fi
 
 $(VPY):
 	$(PYTHON) -m venv $(VENV)
@@ -79,13 +105,16 @@ $(STAMP_MSGS): $(MSG_SRCS) $(STAMP_DEPS)
 
 # DDS kept on this host (discovery and data: UDP bound to 127.0.0.1 by the Fast DDS profile, the
 # range left to it) and on a private domain per run, logs in a temp dir. README "Network".
+# PLANT=mujoco runs the sim on MuJoCo (the model built from the robot description); DEMO_ARGS
+# passes any other cdpr-demo option (e.g. DEMO_ARGS="--duration 30 --mujoco-model map.yaml").
+PLANT ?= point
 demo: setup
 	export ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT; \
 	export FASTRTPS_DEFAULT_PROFILES_FILE=$(CURDIR)/config/fastdds_loopback.xml; \
 	export FASTDDS_DEFAULT_PROFILES_FILE=$(CURDIR)/config/fastdds_loopback.xml; \
 	export ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-$$(( $$$$ % 100 + 1 ))}; \
 	export ROS_LOG_DIR=$${ROS_LOG_DIR:-$$(mktemp -d -t cdpr-demo-log.XXXXXX)}; \
-	$(VPY) -m cdpr_ros.cli.demo
+	$(VPY) -m cdpr_ros.cli.demo --plant $(PLANT) $(DEMO_ARGS)
 
 # Speed figures (medians and ratios measured in one run); not part of the tests.
 bench: setup

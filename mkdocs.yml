@@ -17,6 +17,7 @@ validation:
 nav:
   - Home: index.md
   - Set-up: setup.md
+  - Plants: plants.md
   - Topics, nodes and parameters: contract.md
   - The demo: demo.md
   - Code map: code-map.md

@@ -5,8 +5,8 @@ a shipped number fails here until the file is regenerated (``cdpr-eval all``).
 
 Tables: Table 1 in the fine plant (paper_table) and in the paper-exact plant (our rows of
 paper_exact_table: the authors' models are not shipped), timed tracking, the dt sweep and the
-robustness table in both plants, the physical limit, issue #14's robust targets, and the servo
-bus wire times.
+robustness table in both plants, the physical limit, issue #14's robust targets, the MuJoCo
+table (two of its plants) and the servo bus wire times.
 """
 
 from __future__ import annotations
@@ -26,6 +26,8 @@ from cdpr_ros.evaluation.experiments import (
     robustness,
     table_1_controller,
 )
+from cdpr_ros.evaluation.mujoco_table import CASES as MUJOCO_CASES
+from cdpr_ros.evaluation.mujoco_table import mujoco_table
 from cdpr_ros.evaluation.physical_limit import physical_limit_table
 from cdpr_ros.evaluation.protocols import run_in_authors_order
 from cdpr_ros.evaluation.robust_targets import TARGETS, robust_targets_table
@@ -144,6 +146,16 @@ def test_robust_targets(tmp_path):
     assert_rows("robust_targets.json", ("condition", "controller", "trajectory"),
                 result["rows"])
     assert_written(tmp_path, "robust_targets.json")
+
+
+def test_mujoco_table(tmp_path):
+    """The point mass (a) and the box on elastic cables (c), both protocols, the circle."""
+    result = mujoco_table(tmp_path, ["pid", "model_based"],
+                          cases=(MUJOCO_CASES[0], MUJOCO_CASES[2]), trajectories=("circle",))
+    assert {r["plant"] for r in result["rows"]} == {"a", "c"}
+    assert_rows("mujoco_table.json", ("plant", "protocol", "controller", "trajectory"),
+                result["rows"])
+    assert_written(tmp_path, "mujoco_table.json")
 
 
 def test_servo_bus_timing():

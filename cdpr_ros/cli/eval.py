@@ -4,6 +4,8 @@
     cdpr-eval tune --controller model_based           # writes config/model_based_gains.yaml
     cdpr-eval table --controllers pid trpo --protocol both --out results/
     cdpr-eval all                                     # every results/ table (see `all -h`)
+    cdpr-eval tracking --plant mujoco --robot cdpr4_box  # any table on MuJoCo (--mujoco-model)
+    cdpr-eval mujoco-table                            # every controller in four MuJoCo plants
     cdpr-eval paper-table --authors-models DIR        # the authors' models, paper-exact plant
     cdpr-eval foreign MODEL.zip --algo trpo --obs 9 --action continuous --dt 0.1 \
         --plant paper_exact --points 120               # any SB3 zip, its spaces declared
@@ -16,8 +18,10 @@ import os
 import sys
 from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 from cdpr_ros.cli import interruptible
+from cdpr_ros.cli.eval_plant import add_mujoco_table, add_plant_options, plant_options
 from cdpr_ros.evaluation.experiments import (
     EXPERIMENTS,
     available_controllers,
@@ -44,7 +48,8 @@ RESULTS_HELP = {"paper": "Table 1 (waypoint protocol) beside the paper's numbers
                               "plants",
                 "metrics": "write each shipped policy's metrics into the manifest",
                 "all": f"all of the above ({', '.join(EXPERIMENTS)}), then physical-limit, "
-                       f"robust-targets, and paper-table if ${AUTHORS_MODELS_ENV} is set"}
+                       f"robust-targets, mujoco-table, and paper-table if "
+                       f"${AUTHORS_MODELS_ENV} is set"}
 MODE_HELP = ("plant of paper, tracking and metrics (and of physical-limit under all); sweep and "
              "robustness always run both plants, fine and paper (default fine)")
 PHYSICAL_LIMIT_CONTROLLERS = ["pid", "model_based", "trpo_track", "ppo_track"]
@@ -80,6 +85,7 @@ def results_plan(runs: Mapping[str, list[str]]) -> list[Stage]:
         PAPER_SPIRAL_POINTS,
         SWEEP_DTS,
     )
+    from cdpr_ros.evaluation.mujoco_table import RUNS_PER_CONTROLLER
     from cdpr_ros.evaluation.robust_targets import TARGETS
     from cdpr_ros.rl.manifest import read_manifest
 
@@ -91,6 +97,7 @@ def results_plan(runs: Mapping[str, list[str]]) -> list[Stage]:
         "metrics": trajectories + 1,  # waypoint on each, timed on the circle
         "physical-limit": (len(CONDITIONS) + 1) * trajectories,
         "robust-targets": len(TARGETS) * trajectories,
+        "mujoco-table": RUNS_PER_CONTROLLER,
         "paper-table": len(PAPER_SPIRAL_POINTS) * trajectories}
     stages = []
     for name, who in runs.items():
@@ -143,6 +150,7 @@ def _cmd_tune(args: argparse.Namespace) -> int:
 
 
 def _cmd_table(args: argparse.Namespace) -> int:
+    plant, mjcf = plant_options(args)
     robot = load_robot(args.robot)
     protocols = ["waypoint", "timed"] if args.protocol == "both" else [args.protocol]
     runs = len(args.controllers) * len(args.trajectories)
@@ -152,19 +160,29 @@ def _cmd_table(args: argparse.Namespace) -> int:
             with progress.stage(protocol):
                 tables.append(write_protocol_table(
                     args.out, protocol, args.controllers, args.trajectories, args.dt,
-                    args.mode, robot, args.gains, args.points, plots=not args.no_plots))
+                    plant, robot, args.gains, args.points, plots=not args.no_plots,
+                    mjcf=mjcf))
     for md in tables:  # the tables at the end, after the progress
         print(md.read_text())
     return 0
 
 
 def _cmd_results(args: argparse.Namespace) -> int:
+    plant, mjcf = plant_options(args)
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
     controllers = available_controllers(args.controllers)
     run_all = args.command == "all"
     authors, plan = paper_table_plan(os.environ) if run_all else (None, "")
     names = list(EXPERIMENTS) if run_all else [args.command]
+    if plant == "mujoco" and "metrics" in names:
+        if not run_all:
+            raise ValueError("metrics writes the manifest's metrics, measured in the point-mass "
+                             "plants: not with --plant mujoco (see cdpr-eval mujoco-table)")
+        names.remove("metrics")
+        print("== metrics skipped: the manifest's metrics are not measured in mujoco",
+              flush=True)
+    from cdpr_ros.evaluation.mujoco_table import mujoco_table, table_controllers
     from cdpr_ros.evaluation.physical_limit import physical_limit_table
     from cdpr_ros.evaluation.robust_targets import DEFAULT_CONTROLLERS, robust_targets_table
 
@@ -172,18 +190,27 @@ def _cmd_results(args: argparse.Namespace) -> int:
     if run_all:
         runs["physical-limit"] = args.controllers or PHYSICAL_LIMIT_CONTROLLERS
         runs["robust-targets"] = args.controllers or DEFAULT_CONTROLLERS
+        runs["mujoco-table"] = table_controllers(args.controllers)
         if authors is not None:
             runs["paper-table"] = args.controllers or PAPER_EXACT_CONTROLLERS
         print(plan, flush=True)
+    options: dict[str, Any] = {"robot": load_robot(args.robot), "mjcf": mjcf}
+    plants = {"plants": (plant,)} if args.plant else {}  # sweep, robustness: both by default
     with Progress(f"cdpr-eval {args.command}", results_plan(runs)) as progress:
         for name, who in runs.items():
             with progress.stage(name):
-                if name in EXPERIMENTS:
-                    EXPERIMENTS[name](out, who, args.mode)
+                if name == "metrics":
+                    EXPERIMENTS[name](out, who, plant)
+                elif name in ("sweep", "robustness"):
+                    EXPERIMENTS[name](out, who, plant, **plants, **options)
+                elif name in EXPERIMENTS:
+                    EXPERIMENTS[name](out, who, plant, **options)
                 elif name == "physical-limit":
-                    physical_limit_table(out, who, args.mode)
+                    physical_limit_table(out, who, plant, **options)
                 elif name == "robust-targets":
-                    robust_targets_table(out, who, args.mode)
+                    robust_targets_table(out, who, plant, **options)
+                elif name == "mujoco-table":
+                    mujoco_table(out, who)
                 elif authors is not None:
                     paper_exact_table(out, authors, who)
     for md in ("paper_table.md", "tracking_table.md"):
@@ -195,11 +222,13 @@ def _cmd_results(args: argparse.Namespace) -> int:
 def _cmd_physical_limit(args: argparse.Namespace) -> int:
     from cdpr_ros.evaluation.physical_limit import physical_limit_table
 
+    plant, mjcf = plant_options(args)
     args.out.mkdir(parents=True, exist_ok=True)
     plan = results_plan({"physical-limit": args.controllers})
     with Progress("cdpr-eval physical-limit", plan) as progress, \
             progress.stage("physical-limit"):
-        physical_limit_table(args.out, args.controllers, args.mode)
+        physical_limit_table(args.out, args.controllers, plant, robot=load_robot(args.robot),
+                             mjcf=mjcf)
     print((args.out / "physical_limit.md").read_text())
     return 0
 
@@ -207,12 +236,14 @@ def _cmd_physical_limit(args: argparse.Namespace) -> int:
 def _cmd_robust_targets(args: argparse.Namespace) -> int:
     from cdpr_ros.evaluation.robust_targets import DEFAULT_CONTROLLERS, robust_targets_table
 
+    plant, mjcf = plant_options(args)
     args.out.mkdir(parents=True, exist_ok=True)
     controllers = args.controllers or DEFAULT_CONTROLLERS
     plan = results_plan({"robust-targets": controllers})
     with Progress("cdpr-eval robust-targets", plan) as progress, \
             progress.stage("robust-targets"):
-        robust_targets_table(args.out, controllers, args.mode)
+        robust_targets_table(args.out, controllers, plant, robot=load_robot(args.robot),
+                             mjcf=mjcf)
     print((args.out / "robust_targets.md").read_text())
     return 0
 
@@ -305,6 +336,7 @@ def build_parser() -> argparse.ArgumentParser:
     table.add_argument("--protocol", default="both", choices=["waypoint", "timed", "both"])
     table.add_argument("--dt", type=float, default=0.1)
     table.add_argument("--mode", default="fine", choices=["fine", "paper"])
+    add_plant_options(table)
     table.add_argument("--points", type=int, default=None, help="spiral points per segment")
     table.add_argument("--gains", type=Path, default=None,
                        help="tuned PID gains YAML (model_based reads its own table)")
@@ -318,6 +350,7 @@ def build_parser() -> argparse.ArgumentParser:
                          help="default: pid, model_based and every shipped policy (under "
                               "all, physical-limit's default is its own)")
         cmd.add_argument("--mode", default="fine", choices=["fine", "paper"], help=MODE_HELP)
+        add_plant_options(cmd)
         cmd.add_argument("--out", type=Path, default=Path("results"))
         cmd.set_defaults(func=_cmd_results)
 
@@ -326,6 +359,7 @@ def build_parser() -> argparse.ArgumentParser:
                            "plant (results/physical_limit.*)")
     limit.add_argument("--controllers", nargs="+", default=PHYSICAL_LIMIT_CONTROLLERS)
     limit.add_argument("--mode", default="fine", choices=["fine", "paper"])
+    add_plant_options(limit)
     limit.add_argument("--out", type=Path, default=Path("results"))
     limit.set_defaults(func=_cmd_physical_limit)
 
@@ -334,6 +368,7 @@ def build_parser() -> argparse.ArgumentParser:
                             "(results/robust_targets.*)")
     robust.add_argument("--controllers", nargs="+", default=None,
                         help="default: pid, model_based, ppo_track, trpo_track, ppo_residual")
+    add_plant_options(robust)
     robust.add_argument("--mode", default="fine", choices=["fine", "paper"],
                         help="plant of every condition but the paper-plant one")
     robust.add_argument("--out", type=Path, default=Path("results"))
@@ -359,7 +394,63 @@ def build_parser() -> argparse.ArgumentParser:
     paper.add_argument("--out", type=Path, default=Path("results"))
     paper.set_defaults(func=_cmd_paper_table)
     _add_foreign(sub)
+    add_mujoco_table(sub)
+    _add_box_statics(sub)
+    _add_render(sub)
     return parser
+
+
+def _cmd_render(args: argparse.Namespace) -> int:
+    from cdpr_ros.visualization import render
+
+    reason = render.gl_unavailable()  # before the run: nothing to draw it with
+    if reason:
+        print(f"cdpr-eval render: {reason}", file=sys.stderr)
+        return 2
+    robot = load_robot(args.robot)
+    recording = render.record(robot if args.end_effector == "yaml" else render.with_box(robot),
+                              args.controller, args.trajectory, args.dt, args.seconds)
+    gif, png = render.render_run(recording, args.out, args.width, args.height, args.frame_at)
+    print(f"wrote {gif} and {png}: {recording.summary()}")
+    return 0
+
+
+def _add_render(sub: argparse._SubParsersAction) -> None:
+    cmd = sub.add_parser("render", help="pictures of a run on the MuJoCo plant: an animated "
+                         "GIF and a PNG frame (offscreen OpenGL: EGL or OSMesa)")
+    cmd.add_argument("--robot", default=argparse.SUPPRESS, help="robot name or YAML path")
+    cmd.add_argument("--controller", default="pid", help="pid, model_based or a policy name")
+    cmd.add_argument("--trajectory", default="circle", choices=PAPER_TRAJECTORIES)
+    cmd.add_argument("--end-effector", default="box", choices=["box", "yaml"],
+                     help="box (default): a 10 cm cube tied at its corners where the YAML "
+                          "describes no box; yaml: the robot YAML as it is")
+    cmd.add_argument("--dt", type=float, default=0.1, help="control period (s)")
+    cmd.add_argument("--seconds", type=float, default=None,
+                     help="length of the run (default: the trajectory's duration + 2 s)")
+    cmd.add_argument("--width", type=int, default=480, help="pixels of each of the two views")
+    cmd.add_argument("--height", type=int, default=360)
+    cmd.add_argument("--frame-at", type=float, default=None,
+                     help="time (s) of the PNG frame (default: 70 %% of the trajectory)")
+    cmd.add_argument("--out", type=Path, default=Path("results/render"))
+    cmd.set_defaults(func=_cmd_render)
+
+
+def _cmd_box_statics(args: argparse.Namespace) -> int:
+    from cdpr_ros.evaluation.box_statics_table import box_statics_table
+
+    box_statics_table(args.out, args.grid, args.plane_grid)
+    print((args.out / "box_statics.md").read_text())
+    return 0
+
+
+def _add_box_statics(sub: argparse._SubParsersAction) -> None:
+    cmd = sub.add_parser("box-statics", help="rests of a box end effector per attachment "
+                         "geometry over the workspace (results/box_statics.*)")
+    cmd.add_argument("--grid", type=int, default=5, help="points per axis of the workspace")
+    cmd.add_argument("--plane-grid", type=int, default=9,
+                     help="points per axis on the tracking plane z = 1 m")
+    cmd.add_argument("--out", type=Path, default=Path("results"))
+    cmd.set_defaults(func=_cmd_box_statics)
 
 
 @interruptible("cdpr-eval")

@@ -120,9 +120,10 @@ TUNED_NOTE = ("pid and model_based: the gains of their tuned tables (config/pid_
               "config/model_based_gains.yaml, tuned in the fine plant) for the nearest dt.")
 
 
-def paper_table(out: Path, controllers: list[str], mode: str) -> dict:
-    robot = load_robot()
-    table, _ = evaluate(controllers, list(PAPER_TRAJECTORIES), "waypoint", 0.1, mode, robot)
+def paper_table(out: Path, controllers: list[str], mode: str,
+                robot: RobotDescription | None = None, mjcf: Path | None = None) -> dict:
+    table, _ = evaluate(controllers, list(PAPER_TRAJECTORIES), "waypoint", 0.1, mode,
+                        robot or load_robot(), mjcf=mjcf)
     for row in table["rows"]:
         paper_row = PAPER_TABLE.get(PAPER_ROW.get(row["controller"], ""), {})
         row["paper_rms_m"] = paper_row.get(row["trajectory"])
@@ -151,8 +152,10 @@ def paper_table_markdown(table: dict[str, Any]) -> str:
                           "Table 1: waypoint protocol, dt = 0.1 s", table["notes"])
 
 
-def tracking_table(out: Path, controllers: list[str], mode: str) -> dict:
-    table, runs = evaluate(controllers, list(PAPER_TRAJECTORIES), "timed", 0.1, mode, load_robot())
+def tracking_table(out: Path, controllers: list[str], mode: str,
+                   robot: RobotDescription | None = None, mjcf: Path | None = None) -> dict:
+    table, _ = evaluate(controllers, list(PAPER_TRAJECTORIES), "timed", 0.1, mode,
+                        robot or load_robot(), mjcf=mjcf)
     table["notes"] = [
         "Timed tracking at 10 Hz: the reference moves in time (circle once in 10 s, each "
         "spiral in 30 s, 2 s smooth start and stop), error |p(t) - p_ref(t)| at every control "
@@ -180,16 +183,18 @@ def tracking_table_markdown(table: dict[str, Any]) -> str:
 
 def dt_sweep(out: Path, controllers: list[str], mode: str,
              dts: tuple[float, ...] = SWEEP_DTS,
-             plants: tuple[str, ...] = BOTH_PLANTS) -> dict:
+             plants: tuple[str, ...] = BOTH_PLANTS,
+             robot: RobotDescription | None = None, mjcf: Path | None = None) -> dict:
     """Fig. 2 done right: a fixed time budget per waypoint (3.2 s) at every dt, in each of
-    ``plants`` (rows carry ``plant``; ``mode`` is not used: both plants are run)."""
-    robot = load_robot()
+    ``plants`` (rows carry ``plant``; ``mode`` is not used: both plants are run; ``mjcf``:
+    the mujoco plant's user model)."""
+    robot = robot or load_robot()
     rows = []
     for plant in plants:
         for dt in dts:
             for protocol in ("waypoint", "timed"):
                 table, _ = evaluate(controllers, ["circle"], protocol, dt, plant, robot,
-                                    budget_s=3.2)
+                                    budget_s=3.2, mjcf=mjcf if plant == "mujoco" else None)
                 for row in table["rows"]:
                     rows.append({"plant": plant, "dt": dt, "protocol": protocol, **row})
     result = {"protocol": "waypoint and timed, circle", "budget_per_waypoint_s": 3.2,
@@ -231,15 +236,17 @@ def _plot_sweep(path: Path, rows: list[dict], controllers: list[str],
 def robustness(out: Path, controllers: list[str], mode: str,
                plants: tuple[str, ...] = BOTH_PLANTS,
                trajectories: tuple[str, ...] = PAPER_TRAJECTORIES,
-               conditions: dict[str, Realism] | None = None) -> dict:
+               conditions: dict[str, Realism] | None = None,
+               robot: RobotDescription | None = None, mjcf: Path | None = None) -> dict:
     """Table 1 (waypoint protocol, dt = 0.1 s) under each of ``conditions`` (default
-    :data:`CONDITIONS`) in each of ``plants`` (rows carry ``plant``; ``mode`` is not used)."""
-    robot = load_robot()
+    :data:`CONDITIONS`) in each of ``plants`` (rows carry ``plant``; ``mode`` is not used;
+    ``mjcf``: the mujoco plant's user model)."""
+    robot = robot or load_robot()
     rows = []
     for plant in plants:
         for label, realism in (conditions or CONDITIONS).items():
             table, _ = evaluate(controllers, list(trajectories), "waypoint", 0.1, plant, robot,
-                                realism=realism)
+                                realism=realism, mjcf=mjcf if plant == "mujoco" else None)
             rows += [{"plant": plant, "condition": label, **row} for row in table["rows"]]
     result = {"protocol": "waypoint", "dt": 0.1, "plants": list(plants), "rows": rows}
     write_table(out / "robustness", result, robustness_markdown)
@@ -474,8 +481,9 @@ def foreign_markdown(table: dict[str, Any]) -> str:
                           formats=dict.fromkeys(("rms_m", "max_m"), millimetres))
 
 
-Experiment = Callable[[Path, list[str], str], dict]
-# name -> experiment(out folder, controllers, physics mode), in the order `all` runs them
+Experiment = Callable[..., dict]
+# name -> experiment(out folder, controllers, physics mode, **options), in the order `all` runs
+# them; every one but metrics takes robot= and mjcf= (the sweep and robustness also plants=)
 EXPERIMENTS: dict[str, Experiment] = {
     "paper": paper_table, "tracking": tracking_table, "sweep": dt_sweep,
     "robustness": robustness, "metrics": policy_metrics}

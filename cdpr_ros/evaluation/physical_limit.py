@@ -17,24 +17,27 @@ from cdpr_ros.evaluation.experiments import CONDITIONS
 from cdpr_ros.evaluation.reporting import markdown_table, write_table
 from cdpr_ros.evaluation.runs import GainsFiles, evaluate
 from cdpr_ros.model.dynamics import Realism
-from cdpr_ros.model.robot import load_robot
+from cdpr_ros.model.robot import RobotDescription, load_robot
 from cdpr_ros.reference.trajectories import PAPER_TRAJECTORIES
 
-OTHER_PLANT = {"fine": "paper", "paper": "fine"}
+OTHER_PLANT = {"fine": "paper", "paper": "fine", "mujoco": "fine"}
 
 
 def physical_limit_table(out: Path, controllers: list[str], mode: str = "fine",
                          gains: GainsFiles = None,
-                         trajectories: tuple[str, ...] = PAPER_TRAJECTORIES) -> dict:
+                         trajectories: tuple[str, ...] = PAPER_TRAJECTORIES,
+                         robot: RobotDescription | None = None,
+                         mjcf: Path | None = None) -> dict:
     """Timed tracking, dt = 0.1 s: every condition in the ``mode`` plant, then nominal in the
-    other plant; one row per (plant, condition, controller, trajectory)."""
-    robot = load_robot()
+    other plant; one row per (plant, condition, controller, trajectory). ``mjcf``: the
+    mujoco plant's user model."""
+    robot = robot or load_robot()
     rows = []
     runs = [(mode, label, realism) for label, realism in CONDITIONS.items()]
     runs.append((OTHER_PLANT[mode], "nominal", Realism()))
     for plant, label, realism in runs:
         table, _ = evaluate(controllers, list(trajectories), "timed", 0.1, plant, robot, gains,
-                            realism=realism)
+                            realism=realism, mjcf=mjcf if plant == "mujoco" else None)
         rows += [{"plant": plant, "condition": label, **row} for row in table["rows"]]
     result = {"protocol": "timed", "dt": 0.1, "rows": rows}
     write_table(out / "physical_limit", result, physical_limit_markdown)

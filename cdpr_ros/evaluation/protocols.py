@@ -11,20 +11,81 @@ period and scores ``|p(t) - p_ref(t)|`` at every control instant over a budget i
 their repository), for the ``paper_exact`` plant: one env per model, first a hover test
 (:func:`run_hover_test`), then the circle and the spirals in that order, each started where the
 previous run left the Jacobian.
+
+Every plant of :func:`cdpr_ros.model.plants.make_plant` runs both protocols (``mode``; the
+MuJoCo plant from the robot description or a user's model, ``mjcf``). On a plant with a body
+(MuJoCo) a run also records, at the end of each control period, the end effector's tilt and
+whether any cable is slack (real tension 0 at the end effector): :class:`BodyLog`.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from cdpr_ros.control.base import Controller, Setpoint, State
-from cdpr_ros.model.dynamics import Plant, Realism
+from cdpr_ros.model.dynamics import Realism
+from cdpr_ros.model.plants import AnyPlant, make_plant
 from cdpr_ros.model.robot import RobotDescription
 from cdpr_ros.reference.trajectories import TimedTrajectory
-from cdpr_ros.reference.waypoints import WaypointSequencer
+from cdpr_ros.reference.waypoints import WaypointSequencer, within_tolerance
 from cdpr_ros.rl.task import CDPRTask, TaskConfig
+
+TURNED_OVER_DEG = 90.0
+"""A tilt above this (the box's top facing down) counts as turned over."""
+LOST_MARGIN_M = 1.0
+"""A run stops (diverged) once the end effector is this far outside the workspace."""
+
+
+def measured(plant: Any) -> State:
+    """What a controller sees of robot 0: the observed position and velocity, and on a plant
+    with a body (MuJoCo) its orientation and angular velocity (as measured: exact)."""
+    p, v = plant.observe()
+    if not hasattr(plant, "orientation"):
+        return State(p[0], v[0])
+    return State(p[0], v[0], plant.orientation[0].copy(), plant.angular_velocity[0].copy())
+
+
+class BodyLog:
+    """Per control period, on a plant with a body: tilt (rad) and whether a cable is slack."""
+
+    def __init__(self, plant: Any, robot: RobotDescription) -> None:
+        self.plant = plant
+        self.active = hasattr(plant, "tilt") and hasattr(plant, "cable_tensions")
+        self.low = robot.workspace.low - LOST_MARGIN_M
+        self.high = robot.workspace.high + LOST_MARGIN_M
+        self.tilts: list[float] = []
+        self.slack: list[bool] = []
+        self.lost_at: float | None = None
+
+    def record(self, time: float) -> bool:
+        """Log the period that ends at ``time``; False once the run has diverged (state not
+        finite, or the end effector :data:`LOST_MARGIN_M` outside the workspace)."""
+        if not self.active:
+            return True
+        p = self.plant.position[0]
+        self.tilts.append(float(self.plant.tilt[0]))
+        self.slack.append(bool(np.any(self.plant.cable_tensions[0] <= 0.0)))
+        if self.lost_at is None and not (np.all(np.isfinite(p)) and np.all(p >= self.low)
+                                         and np.all(p <= self.high)):
+            self.lost_at = time
+        return self.lost_at is None
+
+    def summary(self) -> dict[str, Any]:
+        """Tilt (max, RMS, degrees), slack periods, turned over, diverged (empty: no body)."""
+        if not self.active:
+            return {}
+        tilt = np.degrees(np.nan_to_num(np.array(self.tilts or [0.0]), nan=180.0))
+        turned = np.flatnonzero(tilt > TURNED_OVER_DEG)
+        return {"tilt_max_deg": float(np.max(tilt)),
+                "tilt_rms_deg": float(np.sqrt(np.mean(tilt**2))),
+                "slack_periods": int(np.sum(self.slack)), "periods": len(self.slack),
+                "turned_over": bool(len(turned)),
+                "turned_over_period": int(turned[0]) + 1 if len(turned) else None,
+                "diverged_at_s": self.lost_at}
 
 
 class _ErrorStats:
@@ -50,6 +111,7 @@ class WaypointResult(_ErrorStats):
     steps: int
     dt: float
     saturated_steps: int
+    body: dict[str, Any] = field(default_factory=dict)  # BodyLog.summary (MuJoCo)
 
     @property
     def sim_time_s(self) -> float:
@@ -58,7 +120,7 @@ class WaypointResult(_ErrorStats):
     def summary(self) -> dict:
         return {"rms_m": self.rms, "max_m": self.max, "sim_time_s": self.sim_time_s,
                 "reached": self.reached, "waypoints": len(self.errors) - 1,
-                "saturation_share": self.saturated_steps / max(1, self.steps)}
+                "saturation_share": self.saturated_steps / max(1, self.steps), **self.body}
 
 
 @dataclass
@@ -70,6 +132,7 @@ class TimedResult(_ErrorStats):
     duration: float
     tolerance: float
     saturated: np.ndarray = field(repr=False)
+    body: dict[str, Any] = field(default_factory=dict)  # BodyLog.summary (MuJoCo)
 
     @property
     def errors(self) -> np.ndarray:  # type: ignore[override]
@@ -91,12 +154,49 @@ class TimedResult(_ErrorStats):
         return {"rms_m": self.rms, "max_m": self.max,
                 "time_to_complete_s": self.time_to_complete_s,
                 "saturation_share": float(np.mean(self.saturated)) if len(self.saturated) else 0.0,
-                "sim_time_s": float(self.times[-1]), "steps": len(self.times) - 1}
+                "sim_time_s": float(self.times[-1]), "steps": len(self.times) - 1, **self.body}
 
 
 def _at_limit(robot: RobotDescription, tensions: np.ndarray) -> bool:
     return bool(np.any(tensions <= robot.tension_min + 1e-6)
                 or np.any(tensions >= robot.tension_max - 1e-6))
+
+
+class PlantTask:
+    """The waypoint protocol's task on any one-robot plant (:func:`make_plant`: MuJoCo): a
+    period ends the waypoint when the end effector is within tolerance of the target on every
+    axis (reached) or outside the workspace (out of bounds). Unlike
+    :class:`~cdpr_ros.rl.task.CDPRTask`, a step out of bounds is not undone (a MuJoCo state is
+    more than position and velocity); ``latency`` (s, fixed) holds the previous tensions for
+    that long at the start of each period."""
+
+    n = 1
+
+    def __init__(self, plant: AnyPlant, robot: RobotDescription, config: TaskConfig,
+                 latency: float = 0.0) -> None:
+        if not 0.0 <= latency < config.dt:
+            raise ValueError(f"latency must be in [0, dt = {config.dt:g} s), got {latency}")
+        self.plant, self.robot, self.config, self.latency = plant, robot, config, latency
+        self.target = np.zeros((1, 3))
+
+    def set_state(self, position: np.ndarray, velocity: np.ndarray,
+                  target: np.ndarray | None = None) -> None:
+        self.plant.reset(position, velocity)
+        if target is not None:
+            self.set_target(target)
+
+    def set_target(self, target: np.ndarray) -> None:
+        self.target = np.asarray(target, dtype=np.float64).reshape(1, 3)
+
+    def step_tensions(self, tensions: np.ndarray) -> tuple[Any, ...]:
+        """One period; returns (None, None, terminated, None, reached, out) as the task's."""
+        if self.latency > 0.0:
+            self.plant.step(self.plant.applied.copy(), self.latency)
+        self.plant.step(tensions, self.config.dt - self.latency)
+        p, ws = self.plant.position, self.robot.workspace
+        out = ~np.all((p >= ws.low) & (p <= ws.high), axis=-1)
+        reached = ~out & within_tolerance(p, self.target, self.config.tolerance)
+        return None, None, reached | out, None, reached, out
 
 
 def run_waypoints(
@@ -105,11 +205,13 @@ def run_waypoints(
     points: np.ndarray,
     config: TaskConfig | None = None,
     seed: int | None = 0,
-    task: CDPRTask | None = None,
+    task: CDPRTask | PlantTask | None = None,
 ) -> WaypointResult:
     """The paper's waypoint protocol (``config.max_steps`` steps per waypoint), on ``task``
     (one robot) if given, so that a run starts where the run before left the plant (its
-    Jacobian in paper_exact mode), else on a new one."""
+    Jacobian in paper_exact mode), else on a new one. On a :class:`PlantTask` of a plant with
+    a body the result carries its :class:`BodyLog` summary; a run that diverges stops there
+    (the waypoints not run count the error at that moment)."""
     config = config or TaskConfig()
     points = np.asarray(points, dtype=np.float64)
     # time in control steps; the task's termination (arrived or out of bounds) moves on
@@ -121,28 +223,33 @@ def run_waypoints(
         raise ValueError("run_waypoints needs a one-robot task with the same config")
     task.set_state(points[0][None], np.zeros((1, 3)), target=sequencer.target[None])
     controller.reset()
+    log = BodyLog(task.plant, robot)
     errors = [0.0]
     times = [0.0]
     positions = [task.plant.position[0].copy()]
     steps = reached = saturated = 0
+    going = True
     while not sequencer.finished:
         target = sequencer.target
         task.set_target(target[None])
         setpoint = Setpoint(target)
-        done = False
+        done, advanced = not going, False
         while not done:
-            p, v = task.plant.observe()
-            tensions = controller.compute(State(p[0], v[0]), setpoint, config.dt)
+            tensions = controller.compute(measured(task.plant), setpoint, config.dt)
             _, _, terminated, _, hit, _ = task.step_tensions(np.asarray(tensions)[None])
             steps += 1
             saturated += _at_limit(robot, task.plant.applied[0])
             positions.append(task.plant.position[0].copy())
             reached += int(hit[0])
-            done = sequencer.update(steps, arrived=bool(terminated[0]))
+            going = log.record(steps * config.dt)
+            advanced = sequencer.update(steps, arrived=bool(terminated[0]))
+            done = advanced or not going
+        if not advanced:  # diverged: the waypoint is done with where the run stopped
+            sequencer.update(steps, arrived=True)
         errors.append(float(np.linalg.norm(task.plant.position[0] - target)))
         times.append(steps * config.dt)
     return WaypointResult(np.array(errors), np.array(times), np.array(positions), reached, steps,
-                          config.dt, saturated)
+                          config.dt, saturated, log.summary())
 
 
 # The authors' hover test (notebook 11, ``system``): from (0, 0, 1) at rest to (0, 0, 2), 499 steps.
@@ -210,25 +317,37 @@ def run_timed(
     realism: Realism | None = None,
     seed: int | None = 0,
     max_latency: float = 0.0,
+    mjcf: Path | None = None,
+    latency: float = 0.0,
 ) -> TimedResult:
-    """Track ``trajectory`` in time for ``budget_s`` seconds (default: duration + settle).
+    """Track ``trajectory`` in time for ``budget_s`` seconds (default: duration + settle), on
+    the plant ``mode`` (:func:`~cdpr_ros.model.plants.make_plant`; ``mjcf``: a user's MuJoCo
+    model mapping, ``mode="mujoco"`` only).
 
     ``max_latency`` (s, below ``dt``): each command takes effect a random ``U(0, max_latency)``
     after the state it was computed from (the plant holds the previous tensions until then,
-    as the training task's latency does), drawn from a generator seeded with ``seed``.
+    as the training task's latency does), drawn from a generator seeded with ``seed``;
+    ``latency``: the same, a fixed delay. On a plant with a body (MuJoCo) the result carries
+    its :class:`BodyLog` summary, and a run that diverges stops there.
     """
-    if not 0.0 <= max_latency < dt:
-        raise ValueError(f"max_latency must be in [0, dt = {dt:g} s), got {max_latency}")
-    if max_latency > 0.0 and (mode != "fine" or (realism is not None and realism.delay_steps)):
-        raise ValueError("max_latency is for the fine plant without delay_steps (the held "
-                         "part of a period is a step of its own)")
+    for name, value in (("max_latency", max_latency), ("latency", latency)):
+        if not 0.0 <= value < dt:
+            raise ValueError(f"{name} must be in [0, dt = {dt:g} s), got {value}")
+    if max_latency and latency:
+        raise ValueError("give max_latency (random) or latency (fixed), not both")
+    if (max_latency or latency) and (mode not in ("fine", "mujoco")
+                                     or (realism is not None and realism.delay_steps)):
+        raise ValueError("max_latency and latency are for the fine plant (or mujoco) without "
+                         "delay_steps (the held part of a period is a step of its own)")
     budget = trajectory.duration + settle_s if budget_s is None else budget_s
     n_steps = int(round(budget / dt))
-    plant = Plant(robot, 1, mode, physics_dt, realism, seed=seed)
-    latencies = np.random.default_rng(seed).uniform(0.0, max_latency, n_steps)
+    plant = plant_for(robot, mode, physics_dt, realism, seed, mjcf)
+    latencies = (np.random.default_rng(seed).uniform(0.0, max_latency, n_steps) if max_latency
+                 else np.full(n_steps, latency))
     start = trajectory.sample(0.0)
     plant.reset(start.position[None], start.velocity[None])
     controller.reset()
+    log = BodyLog(plant, robot)
     times = np.arange(n_steps + 1) * dt
     positions = np.empty((n_steps + 1, 3))
     refs = np.empty((n_steps + 1, 3))
@@ -237,14 +356,23 @@ def run_timed(
         ref = trajectory.sample(times[k])
         positions[k] = plant.position[0]
         refs[k] = ref.position
-        if k == n_steps:
+        going = log.record(times[k]) if k else True
+        if k == n_steps or not going:
             break
-        p, v = plant.observe()
-        cmd = controller.compute(State(p[0], v[0]),
+        cmd = controller.compute(measured(plant),
                                  Setpoint(ref.position, ref.velocity, ref.acceleration), dt)
-        held = float(latencies[k]) if max_latency > 0.0 else 0.0
+        held = float(latencies[k])
         if held > 0.0:
             plant.step(plant.applied.copy(), held)
         plant.step(np.asarray(cmd)[None], dt - held)
         saturated[k] = _at_limit(robot, plant.applied[0])
-    return TimedResult(times, positions, refs, dt, trajectory.duration, tolerance, saturated)
+    end = k + 1
+    return TimedResult(times[:end], positions[:end], refs[:end], dt, trajectory.duration,
+                       tolerance, saturated[:k], log.summary())
+
+
+def plant_for(robot: RobotDescription, mode: str, physics_dt: float = 1e-3,
+              realism: Realism | None = None, seed: int | None = 0,
+              mjcf: Path | None = None) -> AnyPlant:
+    """One robot of the plant ``mode`` (``mjcf``: a user's MuJoCo model mapping)."""
+    return make_plant(robot, 1, mode, physics_dt, realism, seed=seed, mjcf=mjcf)

@@ -19,7 +19,7 @@ from typing import Any
 from cdpr_ros.evaluation.reporting import markdown_table, write_table
 from cdpr_ros.evaluation.runs import GainsFiles, evaluate
 from cdpr_ros.model.dynamics import Realism
-from cdpr_ros.model.robot import load_robot
+from cdpr_ros.model.robot import RobotDescription, load_robot
 from cdpr_ros.reference.trajectories import PAPER_TRAJECTORIES
 
 DEFAULT_CONTROLLERS = ["pid", "model_based", "ppo_track", "trpo_track", "ppo_residual"]
@@ -65,15 +65,19 @@ def met(condition: Condition, trajectory: str, rms: float) -> bool | None:
 def robust_targets_table(out: Path, controllers: list[str], mode: str = "fine",
                          gains: GainsFiles = None,
                          conditions: tuple[Condition, ...] = TARGETS,
-                         trajectories: tuple[str, ...] = PAPER_TRAJECTORIES) -> dict:
+                         trajectories: tuple[str, ...] = PAPER_TRAJECTORIES,
+                         robot: RobotDescription | None = None,
+                         mjcf: Path | None = None) -> dict:
     """Timed tracking of ``trajectories`` by ``controllers`` under each of ``conditions``;
-    one row per (condition, controller, trajectory) with its target and whether it is met."""
-    robot = load_robot()
+    one row per (condition, controller, trajectory) with its target and whether it is met.
+    ``mjcf``: the mujoco plant's user model."""
+    robot = robot or load_robot()
     rows = []
     for cond in conditions:
         plant = cond.plant or mode
         table, _ = evaluate(controllers, list(trajectories), "timed", cond.dt, plant, robot,
-                            gains, realism=cond.realism, max_latency=cond.max_latency)
+                            gains, realism=cond.realism, max_latency=cond.max_latency,
+                            mjcf=mjcf if plant == "mujoco" else None)
         for row in table["rows"]:
             target = (cond.target_circle_m if row["trajectory"] == "circle"
                       else cond.target_spirals_m)

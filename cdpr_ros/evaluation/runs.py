@@ -12,9 +12,9 @@ from cdpr_ros.control.base import Controller
 from cdpr_ros.control.gains import load_gains, load_table
 from cdpr_ros.control.model_based import ModelBasedController, ModelBasedGains
 from cdpr_ros.control.pid import PIDController
-from cdpr_ros.evaluation.protocols import run_timed, run_waypoints
+from cdpr_ros.evaluation.protocols import PlantTask, plant_for, run_timed, run_waypoints
 from cdpr_ros.evaluation.reporting import markdown_table, plot_runs, write_table
-from cdpr_ros.model.dynamics import Realism
+from cdpr_ros.model.dynamics import PLANT_MODES, Realism
 from cdpr_ros.model.robot import RobotDescription
 from cdpr_ros.reference.trajectories import (
     DEFAULT_PERIODS,
@@ -44,6 +44,10 @@ def make_controller(name: str, robot: RobotDescription, dt: float,
     if name == "model_based":
         return ModelBasedController(
             robot, load_table(ModelBasedGains, gains_file(gains, "model_based"), dt))
+    if name == "box_model_based":  # needs the orientation in the state (the MuJoCo plant)
+        from cdpr_ros.control.box_model_based import BoxModelBasedController
+
+        return BoxModelBasedController(robot)
     from cdpr_ros.policy.factory import policy_from_name
 
     return policy_from_name(robot, name)
@@ -54,23 +58,34 @@ def evaluate(controllers: list[str], trajectories: list[str], protocol: str, dt:
              points: int | None = None, budget_s: float | None = None,
              periods: dict[str, float] | None = None,
              realism: Realism | None = None,
-             max_latency: float = 0.0) -> tuple[dict, list[dict]]:
+             max_latency: float = 0.0, mjcf: Path | None = None,
+             latency: float = 0.0) -> tuple[dict, list[dict]]:
     """Run every controller on every trajectory; returns the table and the raw runs.
 
     ``budget_s`` is the waypoint protocol's time per waypoint in seconds (default 32 steps),
-    so a sweep over ``dt`` keeps the same time budget.
+    so a sweep over ``dt`` keeps the same time budget. ``mode`` is any plant of
+    :func:`~cdpr_ros.model.plants.make_plant` (``mjcf``: a user's MuJoCo model mapping); the
+    MuJoCo plant runs the waypoint protocol on a :class:`PlantTask` and its rows carry the
+    box's tilt and the slack periods. ``latency`` (s): a fixed command delay (fine, mujoco).
     """
     rows: list[dict[str, Any]] = []
     runs: list[dict[str, Any]] = []
     steps = 32 if budget_s is None else max(1, int(round(budget_s / dt)))
-    config = TaskConfig(dt=dt, mode=mode, max_steps=steps, realism=realism or Realism())
+    task_mode = mode if mode in PLANT_MODES else "fine"  # a PlantTask's config: dt, budget
+    config = TaskConfig(dt=dt, mode=task_mode, max_steps=steps, realism=realism or Realism())
+    point_mass = mode in PLANT_MODES and mjcf is None
+    if point_mass and latency and protocol == "waypoint":
+        raise ValueError("a fixed latency in the waypoint protocol needs the mujoco plant")
     for traj in trajectories:
         for name in controllers:
             progress.update(doing=f"{name}, {traj}, {protocol}, dt {dt:g} s, {mode} plant")
             ctrl = make_controller(name, robot, dt, gains)
             if protocol == "waypoint":
                 pts = waypoints(traj, points if traj != "circle" else None)
-                res = run_waypoints(ctrl, robot, pts, config)
+                task = None if point_mass else PlantTask(
+                    plant_for(robot, mode, config.physics_dt, realism, 1, mjcf), robot, config,
+                    latency)
+                res = run_waypoints(ctrl, robot, pts, config, task=task)
                 row = {"controller": name, "trajectory": traj, **res.summary()}
                 runs.append({"label": name, "trajectory": traj, "reference": pts,
                              "actual": res.positions, "times": res.times,
@@ -79,7 +94,7 @@ def evaluate(controllers: list[str], trajectories: list[str], protocol: str, dt:
                 period = (periods or DEFAULT_PERIODS)[traj]
                 timed = make_timed(traj, period=period)
                 tres = run_timed(ctrl, robot, timed, dt, mode, realism=realism,
-                                 max_latency=max_latency)
+                                 max_latency=max_latency, mjcf=mjcf, latency=latency)
                 row = {"controller": name, "trajectory": traj, "period_s": period,
                        **tres.summary()}
                 runs.append({"label": name, "trajectory": traj, "reference": tres.references,
@@ -113,10 +128,12 @@ def protocol_markdown(table: dict[str, Any]) -> str:
 def write_protocol_table(out: Path, protocol: str, controllers: list[str],
                          trajectories: list[str], dt: float, mode: str,
                          robot: RobotDescription, gains: GainsFiles = None,
-                         points: int | None = None, plots: bool = True) -> Path:
+                         points: int | None = None, plots: bool = True,
+                         mjcf: Path | None = None) -> Path:
     """Evaluate, write ``<out>/<protocol>_table.{md,json}`` (and one plot per trajectory,
     ``<out>/<protocol>_<trajectory>.png``); returns the Markdown table's path."""
-    table, runs = evaluate(controllers, trajectories, protocol, dt, mode, robot, gains, points)
+    table, runs = evaluate(controllers, trajectories, protocol, dt, mode, robot, gains, points,
+                           mjcf=mjcf)
     stem = out / f"{protocol}_table"
     write_table(stem, table, protocol_markdown)
     if plots:
