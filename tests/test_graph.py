@@ -19,7 +19,7 @@ from cdpr_ros.evaluation.protocols import run_timed
 from cdpr_ros.model.robot import load_robot
 from cdpr_ros.orchestration.graph import NodeProcess, wait_until
 from cdpr_ros.paths import config_dir, policies_dir
-from cdpr_ros.reference.trajectories import make_timed
+from cdpr_ros.reference.trajectories import TimedTrajectory, make_timed
 from cdpr_ros.ros.conversions import stamp_to_ns, xyz
 
 pytestmark = pytest.mark.ros
@@ -118,12 +118,17 @@ late (seed 0: 0.99 mm), where the old max(10 %, 1 mm) allowed 1.49 mm; below, 10
 offline RMS (the test's subscriber may miss up to 20 % of the instants it scores)."""
 
 
-def test_real_time_graph_matches_offline_evaluation(graph, client):
+def live_pid_circle(graph, client, extra_sim: dict | None = None
+                    ) -> tuple[float, TimedTrajectory, float]:
+    """sim_node (+ ``extra_sim``) + pid_controller + trajectory_publisher in real time: the
+    circle once, scored as the offline run is (:func:`timed_rms`): (live RMS, the trajectory,
+    the scored duration). A starved sim (a heavily loaded machine) shows as gaps: said so
+    rather than just failing a bound."""
     states = client.collect(EndEffectorState, "cdpr/state", DEEP)
     commands = client.collect(CableForces, "cdpr/cable_forces", DEEP)
     setpoints = client.collect(TrajectorySetpoint, "cdpr/setpoint", DEEP)
     diags = client.collect(DiagnosticArray, "/diagnostics", DEEP)
-    pid_graph(graph)
+    pid_graph(graph, extra_sim=extra_sim)
     wait_until(lambda: len(commands) > 5, 30, "first commands", graph)
     # gaps while the other processes still start up are not the run's: count from here on
     wait_until(lambda: sim_counts(diags), 10, "the sim's diagnostics", graph)
@@ -135,15 +140,18 @@ def test_real_time_graph_matches_offline_evaluation(graph, client):
     wait_until(lambda: len(setpoints) > 0, 10, "setpoints", graph)
     time.sleep(duration + 0.5)
     graph.check_running()
+    assert sim_counts(diags).get("gaps") == gaps_before, (
+        f"the sim counted gaps during the run: {sim_counts(diags)}, {gaps_before} before it")
+    return timed_rms(states, commands, setpoints, traj, duration), traj, duration
+
+
+def test_real_time_graph_matches_offline_evaluation(graph, client):
+    live, traj, _ = live_pid_circle(graph, client)
     offline = run_timed(PIDController(ROBOT, load_gains(None, 0.1)), ROBOT, traj, dt=0.1)
     late = run_timed(PIDController(ROBOT, load_gains(None, 0.1)), ROBOT, traj, dt=0.1,
                      max_latency=REAL_TIME_LATENCY_S)
-    live = timed_rms(states, commands, setpoints, traj, duration)
     print(f"real-time RMS {live * 1e3:.3f} mm, offline {offline.rms * 1e3:.3f} mm, "
           f"{REAL_TIME_LATENCY_S * 1e3:g} ms late {late.rms * 1e3:.3f} mm")
-    # a starved sim (a heavily loaded machine) shows as gaps: say so rather than just fail
-    assert sim_counts(diags).get("gaps") == gaps_before, (
-        f"the sim counted gaps during the run: {sim_counts(diags)}, {gaps_before} before it")
     assert 0.9 * offline.rms <= live <= late.rms, (live, offline.rms, late.rms)
 
 

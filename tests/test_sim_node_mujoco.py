@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 import yaml
 from builtin_interfaces.msg import Time
-from cdpr_msgs.msg import CableForces, EndEffectorState, TrajectorySetpoint
+from cdpr_msgs.msg import CableForces, EndEffectorState
 from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import Odometry
 
@@ -40,7 +40,7 @@ from cdpr_ros.ros.conversions import ns_to_stamp, stamp_to_ns, xyz
 from cdpr_ros.ros.odometry import body_twist, odometry, pose_of, rotation_matrix
 from cdpr_ros.safety.tilt import angular_acceleration_bound, overshoot_bound
 from cdpr_ros.simulation.steppers import TILT_CHECK_PERIOD, LockstepStepper
-from tests.test_graph import DEEP, node, pid_graph, sim_counts, timed_rms
+from tests.test_graph import DEEP, live_pid_circle, node, pid_graph, sim_counts
 from tests.test_mujoco_mjcf import FULL, authors_spec, mapping_for
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -187,28 +187,12 @@ bound."""
 
 def test_real_time_mujoco_sim_tracks_the_circle_with_pid(graph, client):
     states = client.collect(EndEffectorState, "cdpr/state", DEEP)
-    commands = client.collect(CableForces, "cdpr/cable_forces", DEEP)
-    setpoints = client.collect(TrajectorySetpoint, "cdpr/setpoint", DEEP)
-    diags = client.collect(DiagnosticArray, "/diagnostics", DEEP)
-    pid_graph(graph, extra_sim={"plant": "mujoco"})
-    wait_until(lambda: len(commands) > 5, 30, "first commands", graph)
-    wait_until(lambda: sim_counts(diags), 10, "the sim's diagnostics", graph)
-    time.sleep(1.1)  # gaps while the others start up are not the run's
-    gaps_before = sim_counts(diags)["gaps"]
-    assert client.set_parameters("trajectory_publisher", {"running": True}) == [(True, "")]
-    traj = make_timed("circle")
-    duration = traj.duration + 2.0
-    wait_until(lambda: len(setpoints) > 0, 10, "setpoints", graph)
-    time.sleep(duration + 0.5)
-    graph.check_running()
+    live, traj, duration = live_pid_circle(graph, client, extra_sim={"plant": "mujoco"})
     n = int(round(duration / 0.1))
     offline = rms_against(traj, offline_circle(traj, n))
     late = rms_against(traj, offline_circle(traj, n, max_latency=REAL_TIME_LATENCY_S))
-    live = timed_rms(states, commands, setpoints, traj, duration)
     print(f"real-time MuJoCo RMS {live * 1e3:.3f} mm, offline {offline * 1e3:.3f} mm, "
           f"{REAL_TIME_LATENCY_S * 1e3:g} ms late {late * 1e3:.3f} mm")
-    assert sim_counts(diags).get("gaps") == gaps_before, (
-        f"the sim counted gaps during the run: {sim_counts(diags)}, {gaps_before} before it")
     assert 0.9 * offline <= live <= late, (live, offline, late)
     # the state says MuJoCo's own cable lengths and real tensions (not the command's)
     last = states[-1][1]
@@ -324,7 +308,7 @@ pytestmark = pytest.mark.ros
 
 def test_the_tilt_limit_holds_the_box_before_it_turns_and_says_so(graph, client, tmp_path):
     """Held by the point-mass static tensions at (0.5, 0, 1), the box tied at its corners
-    swings past 25 degrees within a second (it settles near 33); with tilt_limit 15 degrees
+    swings past 25 degrees within a second (about its rest of 17); with tilt_limit 15 degrees
     sim_node brakes first: the tilt over DDS never passes the limit by more than the guard's
     bound (cdpr_ros.safety.tilt), the hold is one fault in /diagnostics, counted once, and
     the box stays where it was braked while commands keep coming (refused: it holds)."""
@@ -365,16 +349,12 @@ def test_the_tilt_limit_holds_the_box_before_it_turns_and_says_so(graph, client,
     messages = [s.message for _, m in list(diags) for s in m.status if s.name == "cdpr/sim_node"]
     assert any("tilt" in text for text in messages), messages[-3:]
     assert sim_counts(diags).get("tilt_holds") == "1"
-
-
-def test_without_a_tilt_limit_the_same_box_swings_past_it(graph, client, tmp_path):
-    """The control for the test above: the same run with tilt_limit 0 passes 25 degrees."""
-    robot_file = tmp_path / "box.yaml"
-    robot_file.write_text(yaml.safe_dump(load_robot().to_dict() | {"end_effector": BOX}))
-    robot = load_robot(robot_file)
-    start = np.array([0.5, 0.0, 1.0])
-    odom_at, _ = held_in_lockstep(
-        graph, client, {"robot": str(robot_file), "initial_position": start.tolist()},
-        static_tensions(robot, start), 10)
-    tilts = [float(tilt_of(pose_of(odom_at[k])[1])) for k in sorted(odom_at)]
-    assert max(tilts) > math.radians(25.0)
+    # the control: the same tensions without the limit swing the same box past 25 degrees
+    # within the second (offline: the lockstep graph is the offline run)
+    free = MujocoPlant(robot, 1)
+    free.reset(start[None])
+    swing = []
+    for _ in range(10):
+        free.step(tensions[None], 0.1)
+        swing.append(float(free.tilt[0]))
+    assert max(swing) > math.radians(25.0)

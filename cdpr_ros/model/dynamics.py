@@ -123,6 +123,16 @@ def step_fine_numpy(
     return p, v
 
 
+def checked_tensions(tensions: np.ndarray, n: int, n_cables: int) -> np.ndarray:
+    """``tensions`` as float64 of shape (n, n_cables), all finite; else a ValueError."""
+    tensions = np.asarray(tensions, dtype=np.float64)
+    if tensions.shape != (n, n_cables):
+        raise ValueError(f"expected tensions of shape {(n, n_cables)}, got {tensions.shape}")
+    if not np.all(np.isfinite(tensions)):
+        raise ValueError("tensions must be finite")
+    return tensions
+
+
 @dataclass
 class Realism:
     """Optional imperfections for robustness studies; all off by default.
@@ -147,6 +157,27 @@ class Realism:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if not (isinstance(self.delay_steps, int) and 0 <= self.delay_steps <= 100):
             raise ValueError(f"delay_steps must be an integer in [0, 100], got {self.delay_steps}")
+
+    def command(self, tensions: np.ndarray, queue: list[np.ndarray],
+                rng: np.random.Generator) -> np.ndarray:
+        """What reaches the plant of ``tensions`` (N, n): ``delay_steps`` periods late through
+        ``queue`` (zeros until then), plus actuation noise (before the plant's clip)."""
+        if self.delay_steps:
+            queue.append(tensions.copy())
+            tensions = queue.pop(0) if len(queue) > self.delay_steps else np.zeros_like(tensions)
+        if self.actuation_noise:
+            tensions = tensions + rng.normal(0.0, self.actuation_noise, tensions.shape)
+        return tensions
+
+    def measure(self, position: np.ndarray, velocity: np.ndarray,
+                rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+        """Copies of ``position`` and ``velocity`` with the sensor noise (position first)."""
+        p, v = position.copy(), velocity.copy()
+        if self.sensor_noise:
+            p += rng.normal(0.0, self.sensor_noise, p.shape)
+        if self.velocity_noise:
+            v += rng.normal(0.0, self.velocity_noise, v.shape)
+        return p, v
 
     @property
     def active(self) -> bool:
@@ -233,23 +264,8 @@ class Plant:
 
     def step(self, tensions: np.ndarray, dt: float) -> None:
         """Hold ``tensions`` (N, n) for ``dt`` seconds (clipped to the limits at the plant)."""
-        tensions = np.asarray(tensions, dtype=np.float64)
-        if tensions.shape != (self.n, self.robot.n_cables):
-            raise ValueError(
-                f"expected tensions of shape {(self.n, self.robot.n_cables)}, got {tensions.shape}"
-            )
-        if not np.all(np.isfinite(tensions)):
-            raise ValueError("tensions must be finite")
-        real = self.realism
-        if real.delay_steps:
-            self._queue.append(tensions.copy())
-            if len(self._queue) > real.delay_steps:
-                tensions = self._queue.pop(0)
-            else:
-                tensions = np.zeros_like(tensions)
-        if real.actuation_noise:
-            tensions = tensions + self.rng.normal(0.0, real.actuation_noise, tensions.shape)
-        applied = self.clip(tensions)
+        tensions = checked_tensions(tensions, self.n, self.robot.n_cables)
+        applied = self.clip(self.realism.command(tensions, self._queue, self.rng))
         mass: float | np.ndarray = self.true_mass
         if self.mass_scale is not None:
             mass = mass * self.mass_scale  # (n, 1): each robot's own
@@ -274,9 +290,4 @@ class Plant:
 
     def observe(self) -> tuple[np.ndarray, np.ndarray]:
         """Measured position and velocity (with sensor noise when enabled)."""
-        p, v = self.position.copy(), self.velocity.copy()
-        if self.realism.sensor_noise:
-            p += self.rng.normal(0.0, self.realism.sensor_noise, p.shape)
-        if self.realism.velocity_noise:
-            v += self.rng.normal(0.0, self.realism.velocity_noise, v.shape)
-        return p, v
+        return self.realism.measure(self.position, self.velocity, self.rng)

@@ -32,7 +32,7 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
-from cdpr_ros.model.dynamics import Realism, sub_steps
+from cdpr_ros.model.dynamics import Realism, checked_tensions, sub_steps
 from cdpr_ros.model.mujoco_model import CableModel, build_model
 from cdpr_ros.model.robot import RobotDescription
 
@@ -231,21 +231,8 @@ class MujocoPlant:
 
     def step(self, tensions: np.ndarray, dt: float) -> None:
         """Hold ``tensions`` (N, n) for ``dt`` seconds (clipped to the limits at the plant)."""
-        tensions = np.asarray(tensions, dtype=np.float64)
-        if tensions.shape != (self.n, self.robot.n_cables):
-            raise ValueError(
-                f"expected tensions of shape {(self.n, self.robot.n_cables)}, got {tensions.shape}"
-            )
-        if not np.all(np.isfinite(tensions)):
-            raise ValueError("tensions must be finite")
-        real = self.realism
-        if real.delay_steps:
-            self._queue.append(tensions.copy())
-            tensions = (self._queue.pop(0) if len(self._queue) > real.delay_steps
-                        else np.zeros_like(tensions))
-        if real.actuation_noise:
-            tensions = tensions + self.rng.normal(0.0, real.actuation_noise, tensions.shape)
-        applied = self.clip(tensions)
+        tensions = checked_tensions(tensions, self.n, self.robot.n_cables)
+        applied = self.clip(self.realism.command(tensions, self._queue, self.rng))
         n_sub = sub_steps(dt, self.physics_dt)
         h = dt / n_sub
         c = self.cable
@@ -331,12 +318,7 @@ class MujocoPlant:
 
     def observe(self) -> tuple[np.ndarray, np.ndarray]:
         """Measured position and velocity (with sensor noise when enabled)."""
-        p, v = self.position.copy(), self.velocity.copy()
-        if self.realism.sensor_noise:
-            p += self.rng.normal(0.0, self.realism.sensor_noise, p.shape)
-        if self.realism.velocity_noise:
-            v += self.rng.normal(0.0, self.realism.velocity_noise, v.shape)
-        return p, v
+        return self.realism.measure(self.position, self.velocity, self.rng)
 
     @property
     def tilt(self) -> np.ndarray:
