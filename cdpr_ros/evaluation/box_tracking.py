@@ -53,9 +53,10 @@ class BoxRun:
                 "slack_samples": int(self.slack.any(axis=1).sum())}
 
 
-def _rest_function(robot: RobotDescription
+def static_rest(robot: RobotDescription
                    ) -> Callable[[np.ndarray, np.ndarray], np.ndarray | None]:
-    """``rest(position, near) -> rotation`` of the static rest (see :func:`run_box_timed`)."""
+    """``rest(position, near) -> rotation`` of the static rest (see :func:`run_box_timed`);
+    None where there is none."""
     if not robot.mechanics.transmission.pulleys:
         def lines(position: np.ndarray, near: np.ndarray) -> np.ndarray | None:
             eq = equilibrium(robot, position, rule="mid", start=near)
@@ -84,7 +85,7 @@ def run_box_timed(controller: Controller, robot: RobotDescription, trajectory: T
     reference at zero acceleration: mid-range tensions, moments balanced on those paths)."""
     plant = MujocoPlant(robot, 1, physics_dt)
     start = trajectory.sample(0.0)
-    rest_of = _rest_function(robot)
+    rest_of = static_rest(robot)
     rest0 = rest_of(start.position, np.eye(3))
     quat0 = quat_of(rest0) if (start_at_rest and rest0 is not None) else None
     plant.reset(start.position[None], start.velocity[None], orientation=quat0)
@@ -116,3 +117,14 @@ def run_box_timed(controller: Controller, robot: RobotDescription, trajectory: T
                                  dt)
         plant.step(np.asarray(cmd, dtype=np.float64)[None], dt)
     return BoxRun(times, pos, refs, tilt, angle, steer, slack, trajectory.duration)
+
+
+def start_orientation(plant: object, robot: RobotDescription,
+                      position: np.ndarray) -> np.ndarray | None:
+    """Where a run on ``plant`` starts the end effector's orientation (w x y z): a box held
+    still at ``position`` hangs at its static rest there; None (upright) for a point end
+    effector, a point-mass plant or where there is no rest."""
+    if not isinstance(plant, MujocoPlant) or robot.mechanics.end_effector.is_point:
+        return None
+    rest = static_rest(robot)(np.asarray(position, dtype=np.float64).reshape(3), np.eye(3))
+    return None if rest is None else quat_of(rest)

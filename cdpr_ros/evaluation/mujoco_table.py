@@ -157,7 +157,9 @@ def mujoco_table(out: Path, controllers: list[str], mode: str = "mujoco",
         "scored over the trajectory plus 2 s); waypoint protocol of the paper (up to 32 steps "
         f"per waypoint, circle of 20 points, spirals of {spiral_points} per segment; a step out "
         "of the workspace ends the waypoint and, unlike the paper's env, is not undone).",
-        "Every run starts upright and at rest at the trajectory's first point; a controller "
+        "Every run starts at rest at the trajectory's first point, a box at its static rest "
+        "there (tensions mid-range; as a box held still hangs: cdpr_ros.evaluation."
+        "box_tracking.start_orientation), a point upright; a controller "
         "sees the position and velocity and, if it reads them, the orientation and angular "
         "velocity (exact).",
         "Tilt: angle of the end effector's z axis from the vertical at the end of each control "

@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from cdpr_ros.control.base import Controller, Setpoint, State
+from cdpr_ros.evaluation.box_tracking import start_orientation
 from cdpr_ros.model.dynamics import Realism
 from cdpr_ros.model.plants import AnyPlant, make_plant
 from cdpr_ros.model.robot import RobotDescription
@@ -86,6 +87,18 @@ class BodyLog:
                 "turned_over": bool(len(turned)),
                 "turned_over_period": int(turned[0]) + 1 if len(turned) else None,
                 "diverged_at_s": self.lost_at}
+
+
+def reset_at_rest(plant: AnyPlant, robot: RobotDescription, position: np.ndarray,
+                  velocity: np.ndarray) -> None:
+    """Start ``plant`` at ``position``/``velocity``: a MuJoCo box at its static rest there, as
+    a box that was held still hangs (an upright start would add a swing of up to the rest's
+    tilt to every run), anything else as :meth:`reset` puts it."""
+    quat = start_orientation(plant, robot, np.asarray(position)[0])
+    if quat is None:
+        plant.reset(position, velocity)
+    else:
+        plant.reset(position, velocity, orientation=quat)  # type: ignore[call-arg]
 
 
 class _ErrorStats:
@@ -181,7 +194,8 @@ class PlantTask:
 
     def set_state(self, position: np.ndarray, velocity: np.ndarray,
                   target: np.ndarray | None = None) -> None:
-        self.plant.reset(position, velocity)
+        """At ``position``/``velocity``; a box at its static rest there (start_orientation)."""
+        reset_at_rest(self.plant, self.robot, position, velocity)
         if target is not None:
             self.set_target(target)
 
@@ -345,7 +359,7 @@ def run_timed(
     latencies = (np.random.default_rng(seed).uniform(0.0, max_latency, n_steps) if max_latency
                  else np.full(n_steps, latency))
     start = trajectory.sample(0.0)
-    plant.reset(start.position[None], start.velocity[None])
+    reset_at_rest(plant, robot, start.position[None], start.velocity[None])
     controller.reset()
     log = BodyLog(plant, robot)
     times = np.arange(n_steps + 1) * dt
