@@ -595,9 +595,29 @@ def test_recorder_counts_messages_the_middleware_lost(ros, tmp_path, ros_env):
     diags: list = []
     sub = ros.create_subscription(DiagnosticArray, "/diagnostics", diags.append, DEEP)
     payload = "x" * 4000
+    def reported(key: str) -> int:
+        for msg in reversed(list(diags)):
+            for st in msg.status:
+                if st.name == "cdpr/bag_recorder":
+                    return int({kv.key: kv.value for kv in st.values}[key])
+        return 0
+
     try:
         wait_subscribed([pub], proc)
-        time.sleep(0.5)
+        # our writer sees the match before the recorder's reader does: until the recorder has
+        # a message of ours it has no sequence number to count a gap from (a fresh-clone CI
+        # run under load flooded before that, and the recorder's first message was the one
+        # after the flood: nothing lost, as far as it could tell)
+        sent_before = 0
+
+        def recorded_one() -> bool:
+            nonlocal sent_before
+            sent_before += 1
+            pub.publish(String(data=f"before {sent_before}"))
+            time.sleep(0.01)
+            return reported("messages") > 0
+
+        wait_until(recorded_one, 20.0, "the recorder's first message of ours", proc)
         proc.send_signal(signal.SIGSTOP)
         for _ in range(20000):  # ~80 MB: far beyond what a stopped reader's buffers hold
             pub.publish(String(data=payload))
@@ -606,14 +626,7 @@ def test_recorder_counts_messages_the_middleware_lost(ros, tmp_path, ros_env):
             pub.publish(String(data=f"after {i}"))
             time.sleep(0.01)
 
-        def reported() -> int:
-            for msg in reversed(list(diags)):
-                for st in msg.status:
-                    if st.name == "cdpr/bag_recorder":
-                        return int({kv.key: kv.value for kv in st.values}["lost"])
-            return 0
-
-        wait_until(lambda: reported() > 0, 10.0, "a lost count on /diagnostics", proc)
+        wait_until(lambda: reported("lost") > 0, 10.0, "a lost count on /diagnostics", proc)
         log = stop(proc, signal.SIGINT)
     finally:
         ros.destroy_publisher(pub)
