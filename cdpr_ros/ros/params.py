@@ -171,14 +171,15 @@ class ParameterTable:
         return values
 
     def values(self, node: Node) -> dict[str, Any]:
-        """The node's current values of this table's parameters ([] for an unset array)."""
+        """The node's current values of this table's parameters ([] for an unset list, as
+        ``-p name:=[]`` leaves one)."""
         out: dict[str, Any] = {}
         for p in self:
             param = node.get_parameter_or(p.name, None)
             value = None if param is None else param.value
             out[p.name] = list(value) if isinstance(value, (list, tuple)) else value
-            if value is None and p.array:
-                out[p.name] = []
+            if value is None and (p.array or isinstance(p.default, list)):
+                out[p.name] = []  # rclpy reads ``name:=[]`` on a list parameter as unset
             elif hasattr(value, "tolist"):  # array.array from rclpy
                 out[p.name] = value.tolist()
         return out
