@@ -45,6 +45,7 @@
   <exec_depend>python3-foxglove-sdk-pip</exec_depend>
   <exec_depend>dynamixel_sdk</exec_depend>
   <exec_depend>python3-qpsolvers-pip</exec_depend>
+  <exec_depend>python3-mujoco-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

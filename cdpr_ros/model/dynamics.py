@@ -123,6 +123,14 @@ def step_fine_numpy(
     return p, v
 
 
+def check_plant_size(n: int, physics_dt: float) -> None:
+    """Refuse a batch of no robots or a physics step outside (0, 0.1] s (every plant)."""
+    if not 0 < physics_dt <= 0.1:
+        raise ValueError(f"physics_dt must be in (0, 0.1] s, got {physics_dt}")
+    if n < 1:
+        raise ValueError(f"need at least one robot, got n={n}")
+
+
 def checked_tensions(tensions: np.ndarray, n: int, n_cables: int) -> np.ndarray:
     """``tensions`` as float64 of shape (n, n_cables), all finite; else a ValueError."""
     tensions = np.asarray(tensions, dtype=np.float64)
@@ -201,10 +209,7 @@ class Plant:
     ) -> None:
         if mode not in PLANT_MODES:
             raise ValueError(f"integration mode must be one of {PLANT_MODES}, got {mode!r}")
-        if not 0 < physics_dt <= 0.1:
-            raise ValueError(f"physics_dt must be in (0, 0.1] s, got {physics_dt}")
-        if n < 1:
-            raise ValueError(f"need at least one robot, got n={n}")
+        check_plant_size(n, physics_dt)
         self.robot = robot
         self.n = n
         self.mode = mode

@@ -32,7 +32,7 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
-from cdpr_ros.model.dynamics import Realism, checked_tensions, sub_steps
+from cdpr_ros.model.dynamics import Realism, check_plant_size, checked_tensions, sub_steps
 from cdpr_ros.model.mujoco_model import CableModel, build_model
 from cdpr_ros.model.robot import RobotDescription
 
@@ -82,10 +82,7 @@ class MujocoPlant:
     def __init__(self, robot: RobotDescription, n: int = 1, physics_dt: float = 1e-3,
                  realism: Realism | None = None, seed: int | None = None,
                  cable_model: CableModel | None = None) -> None:
-        if not 0 < physics_dt <= 0.1:
-            raise ValueError(f"physics_dt must be in (0, 0.1] s, got {physics_dt}")
-        if n < 1:
-            raise ValueError(f"need at least one robot, got n={n}")
+        check_plant_size(n, physics_dt)
         self.robot = robot
         self.n = n
         self.physics_dt = physics_dt
