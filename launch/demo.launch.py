@@ -32,7 +32,7 @@ def generate_launch_description() -> LaunchDescription:
     policy_name = ParameterValue(policy, value_type=str)
     rate = ParameterValue(LaunchConfiguration('rate'), value_type=float)
     # a list of strings from substitutions: each item a list (launch_ros joins each one)
-    recorded = [['/cdpr/state'], ['/cdpr/cable_forces'], ['/cdpr/setpoint'],
+    recorded = [['/cdpr/state'], ['/cdpr/odometry'], ['/cdpr/cable_forces'], ['/cdpr/setpoint'],
                 ['/cdpr/active_controller'], ['/cdpr/pid/cable_forces'],
                 ['/cdpr/', policy, '/cable_forces']]
     robot = LaunchConfiguration('robot')

@@ -6,6 +6,7 @@ import json
 import os
 import re
 import signal
+import struct
 import subprocess
 import sys
 import time
@@ -164,8 +165,8 @@ def check_bag(run: Path, summary: dict, out: str) -> None:
         counts = {topic: info.msgcount for topic, info in reader.topics.items()}
         stored = sum(1 for _ in reader.messages())
     assert not (bag / ".active").exists()  # every split closed
-    assert set(counts) == {"/cdpr/state", "/cdpr/cable_forces", "/cdpr/setpoint",
-                           "/cdpr/active_controller", "/cdpr/pid/cable_forces",
+    assert set(counts) == {"/cdpr/state", "/cdpr/odometry", "/cdpr/cable_forces",
+                           "/cdpr/setpoint", "/cdpr/active_controller", "/cdpr/pid/cable_forces",
                            "/cdpr/ppo_residual/cable_forces"}
     assert stored == sum(counts.values())
     splits = sorted(bag.glob("*.mcap"))
@@ -175,6 +176,19 @@ def check_bag(run: Path, summary: dict, out: str) -> None:
             latched = {t for t, info in reader.topics.items() if info.msgcount}
         assert {"/cdpr/setpoint", "/cdpr/active_controller"} <= latched, (split.name, latched)
     assert counts["/cdpr/state"] > 1000  # 100 Hz over the run
+    # one odometry beside each state, with its stamp, from the first the recorder heard on
+    stamps = {"/cdpr/state": [], "/cdpr/odometry": []}
+    with Reader(bag) as reader:
+        chosen = [c for c in reader.connections if c.topic in stamps]
+        for connection, _, raw in reader.messages(connections=chosen):
+            assert raw[1] == 1  # CDR little endian: the header's stamp follows at 4
+            stamps[connection.topic].append(struct.unpack_from("<iI", raw, 4))
+    odom, state = stamps["/cdpr/odometry"], stamps["/cdpr/state"]
+    # the recorder matched the two publishers at different moments, and a stop may fall
+    # between a state and its odometry: compare where both were being recorded
+    lo, hi = max(min(odom), min(state)), min(max(odom), max(state))
+    both = {s for s in state if lo <= s <= hi}
+    assert both == {o for o in odom if lo <= o <= hi} and len(both) > 0.9 * len(state)
     # every command of the scored segments, and those of the moves and the set-up
     assert counts["/cdpr/cable_forces"] >= sum(s["commands"] for s in summary["segments"])
     assert counts["/cdpr/active_controller"] >= 3  # pid -> ppo_residual -> pid

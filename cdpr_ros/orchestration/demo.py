@@ -113,11 +113,21 @@ def sim_counters(diagnostics: list[tuple[float, Any]],
     return {}
 
 
+ODOMETRY = "/cdpr/odometry"
+"""sim_node's pose and twist beside each state (the box's orientation on MuJoCo); the servo
+robot side has no orientation to publish, so its bag has none."""
+
+
 def recorded_topics(policy: str) -> list[str]:
-    """What the demo's bag holds: the robot's loop, the setpoints, the switch and every
-    controller's own output behind the arbiter."""
-    return ["/cdpr/state", "/cdpr/cable_forces", "/cdpr/setpoint", "/cdpr/active_controller",
-            "/cdpr/pid/cable_forces", f"/cdpr/{policy}/cable_forces"]
+    """What the demo's bag holds: the robot's loop (with the end effector's odometry), the
+    setpoints, the switch and every controller's own output behind the arbiter."""
+    return ["/cdpr/state", ODOMETRY, "/cdpr/cable_forces", "/cdpr/setpoint",
+            "/cdpr/active_controller", "/cdpr/pid/cable_forces", f"/cdpr/{policy}/cable_forces"]
+
+
+def expected_topics(policy: str, robot: str) -> list[str]:
+    """The recorded topics some node of the ``robot`` side's graph publishes."""
+    return [t for t in recorded_topics(policy) if robot == "sim" or t != ODOMETRY]
 
 
 def fresh_bag_path(out: Path) -> Path:
@@ -284,7 +294,8 @@ def start_nodes(graph: Graph, out: Path, bag: Path, policy: str, rate: float, ro
                                            params={"port": foxglove_port}))
 
 
-def wait_for_inputs(client: GraphClient, graph: Graph, streams: Streams, policy: str) -> None:
+def wait_for_inputs(client: GraphClient, graph: Graph, streams: Streams, policy: str,
+                    robot: str) -> None:
     """Wait until the robot and the controllers run, then until every controller has
     discovered the trajectory_publisher and the robot itself (its own view, in its
     diagnostics: what this client or the graph sees says nothing about it) and the recorder has
@@ -293,7 +304,7 @@ def wait_for_inputs(client: GraphClient, graph: Graph, streams: Streams, policy:
     88 mm RMS)."""
     wait_until(lambda: len(streams.commands) > 5 and len(streams.states) > 5, 60,
                "the graph to come up", graph)
-    topics = recorded_topics(policy)
+    topics = expected_topics(policy, robot)
 
     def missing() -> list[str]:
         return unready(streams.diagnostics, ["pid_controller", policy],
@@ -424,7 +435,7 @@ def run(out: Path, policy: str = "ppo_residual", duration: float = 60.0,
         streams = Streams.subscribe(client)
         recorder, bridge = start_nodes(graph, out, bag, policy, rate, robot, foxglove_port,
                                        sim_params)
-        wait_for_inputs(client, graph, streams, policy)
+        wait_for_inputs(client, graph, streams, policy, robot)
         side = (f"sim_node ({plant} plant)" if robot == "sim"
                 else "servo_driver + state_estimator")
         print(f"graph up: {side}, pid_controller, policy_controller "
