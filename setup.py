@@ -35,6 +35,7 @@ setup(
             'sim_node = sim_node.sim_node:main',
             'pid_controller = cdpr_ros.nodes.pid_controller:main',
             'model_based_controller = cdpr_ros.nodes.model_based_controller:main',
+            'box_model_based_controller = cdpr_ros.nodes.box_model_based_controller:main',
             'policy_controller = cdpr_ros.nodes.policy_controller:main',
             'trajectory_publisher = cdpr_ros.nodes.trajectory_publisher:main',
             'command_arbiter = cdpr_ros.nodes.command_arbiter:main',

@@ -10,10 +10,13 @@ from cdpr_ros.control.base import Setpoint, State
 from cdpr_ros.control.box_model_based import BoxGains, BoxModelBasedController, MujocoPaths
 from cdpr_ros.evaluation.box_statics_table import GEOMETRIES, box_robot
 from cdpr_ros.evaluation.box_tracking import run_box_timed
+from cdpr_ros.evaluation.protocols import PlantTask, plant_for, run_timed, run_waypoints
 from cdpr_ros.evaluation.runs import make_controller
 from cdpr_ros.model.box_statics import exp_so3, wrench_matrix
+from cdpr_ros.model.dynamics import Realism
 from cdpr_ros.model.robot import RobotDescription
 from cdpr_ros.reference.trajectories import make_timed
+from cdpr_ros.rl.task import TaskConfig
 
 FULL = {"pulleys": True, "drum_inertia": 1e-4, "cable_stiffness": 2e4, "cable_damping": 5.0}
 
@@ -79,3 +82,31 @@ def test_needs_the_orientation_and_checks_its_arguments() -> None:
         BoxModelBasedController(robot, cable_paths="bent")
     with pytest.raises(ValueError, match="q_rot"):
         BoxGains(q_rot=-1.0)
+
+
+def test_integral_action_takes_out_a_mass_error() -> None:
+    """The box 20 % heavier than the model: the LQI's integral brings the error to zero
+    (without it, the LQR's stiffness leaves the weight's share)."""
+    robot = full_box("corners_top")
+    run = run_timed(BoxModelBasedController(robot), robot, short_move(), 0.1, "mujoco",
+                    settle_s=4.0, realism=Realism(mass_error=0.2))
+    errors = np.linalg.norm(run.positions - run.references, axis=1)
+    assert not run.body["turned_over"]
+    assert errors[-5:].max() < 0.5e-3, errors[-5:]  # measured 0.08 mm; no integral: 29 mm
+
+
+def test_a_waypoint_far_away_is_approached_upright() -> None:
+    """A waypoint 0.3 m away (the paper's protocol jumps the reference): the error the gain
+    sees is bounded, so the tensions stay in range and the box neither turns over nor goes
+    slack, and it gets there."""
+    robot = full_box("corners_top")
+    points = np.array([[0.0, 0.0, 1.0], [0.3, 0.1, 1.1]])
+    config = TaskConfig(dt=0.1, max_steps=60)
+    task = PlantTask(plant_for(robot, "mujoco", config.physics_dt, Realism(), 1), robot,
+                     config)
+    run = run_waypoints(BoxModelBasedController(robot), robot, points, config, task=task)
+    body = run.body
+    # measured: reached in 19 steps, tilt at most 17.1 deg, no slack; the gain on the whole
+    # 0.32 m error: a cable slack in each of its 4 steps, 35.2 deg
+    assert not body["turned_over"] and body["slack_periods"] == 0, body
+    assert body["tilt_max_deg"] < 25.0 and run.reached == 1

@@ -23,6 +23,7 @@ NODE_MODULES = {
     "sim_node": "sim_node.sim_node",
     "pid_controller": "cdpr_ros.nodes.pid_controller",
     "model_based_controller": "cdpr_ros.nodes.model_based_controller",
+    "box_model_based_controller": "cdpr_ros.nodes.box_model_based_controller",
     "policy_controller": "cdpr_ros.nodes.policy_controller",
     "trajectory_publisher": "cdpr_ros.nodes.trajectory_publisher",
     "command_arbiter": "cdpr_ros.nodes.command_arbiter",

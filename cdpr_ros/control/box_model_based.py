@@ -24,9 +24,18 @@ period of ``dt``:
    lets the four tensions damp all six degrees of freedom (the crane's anti-sway: the swing
    is damped by moving the centre of mass); the LQR weighs position error against swing.
 
-An integral of the position error (``ki``, 1/s^3 as acceleration) takes out what the model
-leaves (pulleys move the cable's exit by up to a pulley radius). Needs ``state.orientation``
-and ``state.angular_velocity`` (the MuJoCo plant measures them); without them it is an error.
+4. **Integral action** (LQI): the Riccati problem is posed on the 15 states above plus the
+   integral of the position error ``z_{k+1} = z_k + dt e_k`` (weight ``q_int``), so a constant
+   force the model lacks (a mass error, pulleys that move a cable's exit by up to a pulley
+   radius) is taken out with the loop's own poles, not by an acceleration added outside it
+   (which, fast enough to matter, destabilised the loop). ``z`` is bounded by ``i_limit`` and
+   held while a tension is at its limit (anti-windup) or the error is beyond ``max_error``.
+5. **Large errors** (a waypoint 10 cm away): the position error is bounded at ``max_error``
+   before the gain sees it, so the box approaches at the speed the loop settles to at that
+   error instead of being thrown there by saturated tensions (which turns it over).
+
+Needs ``state.orientation`` and ``state.angular_velocity`` (the MuJoCo plant measures them);
+without them it is an error.
 """
 
 from __future__ import annotations
@@ -83,25 +92,35 @@ class MujocoPaths:
 @dataclass
 class BoxGains:
     """LQR weights on the error: position (1/m^2), rotation (1/rad^2), velocity, angular
-    rate; ``r`` on the tension change (1/N^2); ``ki`` the position integral (1/s^3, as an
-    acceleration), bounded at ``i_limit`` (m/s^2)."""
+    rate; ``r`` on the tension (1/N^2); ``q_int`` on the integral of the position error
+    (1/(m s)^2; 0: no integral action), whose norm is bounded at ``i_limit`` (m s);
+    ``max_error`` (m) bounds the position error the loop sees (a waypoint far away is
+    approached as if it were this far, so the tensions stay in range and the box upright).
 
-    q_pos: float = 1e4
+    The defaults: a grid over ``q_pos`` (1e5-1e6), ``q_int`` (1e5-3e6) and ``q_vel`` (10,
+    100) on the MuJoCo table's plants (c) and (d) (``cdpr-eval mujoco-table``): larger weights
+    track (c) closer (circle 0.08 mm at ``q_int`` 3e6) but diverge with (d)'s 20 ms latency
+    and a mass 20 % below the model; these are the largest that held in all of them."""
+
+    q_pos: float = 1e5
     q_rot: float = 10.0
-    q_vel: float = 10.0
+    q_vel: float = 100.0
     q_rate: float = 0.01
     r: float = 1.0
-    ki: float = 0.0
-    i_limit: float = 1.0
+    q_int: float = 1e5
+    i_limit: float = 0.05
+    max_error: float = 0.02
 
     def __post_init__(self) -> None:
-        for name in ("q_pos", "q_rot", "q_vel", "q_rate", "r", "ki", "i_limit"):
+        for name in ("q_pos", "q_rot", "q_vel", "q_rate", "r", "q_int", "i_limit",
+                     "max_error"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
                     np.isfinite(value) and value >= 0):
                 raise ValueError(f"box gain {name} must be finite and >= 0, got {value!r}")
-        if self.r <= 0:
-            raise ValueError(f"box gain r must be > 0, got {self.r}")
+        for name in ("r", "max_error"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"box gain {name} must be > 0, got {getattr(self, name)}")
 
 
 class BoxModelBasedController:
@@ -227,25 +246,42 @@ class BoxModelBasedController:
         v = np.asarray(state.velocity, dtype=np.float64)
         p_ref = np.asarray(setpoint.position, dtype=np.float64)
         error = p - p_ref
-        if g.ki > 0:
-            bound = g.i_limit / g.ki
-            self.integral = np.clip(self.integral - error * dt, -bound, bound)
-        accel = np.asarray(setpoint.acceleration, dtype=np.float64) + g.ki * self.integral
+        distance = float(np.linalg.norm(error))
+        far = distance > g.max_error
+        if far:  # approached as if max_error away (BoxGains); no integral meanwhile
+            error = error * (g.max_error / distance)
+        accel = np.asarray(setpoint.acceleration, dtype=np.float64)
         rot_ref, t_ff = self.reference(p_ref, accel, self._last_rotation)
         self._last_rotation = rot_ref
         self.reference_rotation = rot_ref
         phi, gam = self.linearise(p_ref, rot_ref, t_ff, dt)
-        q = np.diag([g.q_pos] * 3 + [g.q_rot] * 3 + [g.q_vel] * 3 + [g.q_rate] * 3)
-        rr = g.r * np.eye(4)
         # a rotation no tension moves (about a single tie point; every rotation of a point) is
         # left out: neither controllable nor (being neutral) in need of control
         basis = self._kept(p_ref, rot_ref)
-        phi_r, gam_r, q_r = basis.T @ phi @ basis, basis.T @ gam, basis.T @ q @ basis
-        riccati = solve_discrete_are(phi_r, gam_r, q_r, rr)
-        gain = np.linalg.solve(rr + gam_r.T @ riccati @ gam_r, gam_r.T @ riccati @ phi_r)
-        self.gain = gain @ basis.T
+        q = basis.T @ np.diag([g.q_pos] * 3 + [g.q_rot] * 3 + [g.q_vel] * 3
+                              + [g.q_rate] * 3) @ basis
+        phi_r, gam_r = basis.T @ phi @ basis, basis.T @ gam
+        n = phi_r.shape[0]
+        n_int = 3 if g.q_int > 0 else 0
+        phi_a = np.eye(n + n_int)  # the integral (step 4) appended to the kept coordinates
+        phi_a[:n, :n] = phi_r
+        phi_a[n:, :3] = dt * np.eye(n_int, 3)  # the kept coordinates begin with the position
+        gam_a = np.vstack([gam_r, np.zeros((n_int, 4))])
+        q_a = np.zeros((n + n_int, n + n_int))
+        q_a[:n, :n] = q
+        q_a[n:, n:] = g.q_int * np.eye(n_int)
+        rr = g.r * np.eye(4)
+        riccati = solve_discrete_are(phi_a, gam_a, q_a, rr)
+        gain = np.linalg.solve(rr + gam_a.T @ riccati @ gam_a, gam_a.T @ riccati @ phi_a)
+        self.gain = gain[:, :n] @ basis.T
         rot = rot_of_quat(np.asarray(state.orientation, dtype=np.float64))
         x = np.concatenate([error, log_so3(rot @ rot_ref.T),
                             v - np.asarray(setpoint.velocity, dtype=np.float64),
                             np.asarray(state.angular_velocity, dtype=np.float64)])
-        return np.clip(t_ff - self.gain @ x, robot.tension_min, robot.tension_max)
+        raw = t_ff - self.gain @ x - gain[:, n:] @ self.integral[:n_int]
+        tensions = np.clip(raw, robot.tension_min, robot.tension_max)
+        if n_int and not far and np.array_equal(raw, tensions):  # anti-windup
+            z = self.integral + dt * error
+            norm = float(np.linalg.norm(z))
+            self.integral = z if norm <= g.i_limit else z * (g.i_limit / norm)
+        return tensions

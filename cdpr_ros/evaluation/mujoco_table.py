@@ -163,7 +163,13 @@ def mujoco_table(out: Path, controllers: list[str], mode: str = "mujoco",
         "sees the position and velocity and, if it reads them, the orientation and angular "
         "velocity (exact).",
         "Tilt: angle of the end effector's z axis from the vertical at the end of each control "
-        "period (for the point mass, a body on which no cable has a moment). Slack: periods "
+        "period (for the point mass, a body on which no cable has a moment). From rest: the "
+        "box's angle to its static rest at its position (force and moment balanced against "
+        "the weight, tensions nearest mid-range: where a box held still hangs); from moving "
+        "rest (timed only): to the rest with the cables supplying m (a - g) for the "
+        "reference's acceleration a, where a box that follows the reference without swinging "
+        "hangs (four tensions set the force and one moment: the orientation is the geometry's, "
+        "not the controller's). Slack: periods "
         "that end with a cable's real tension at the end effector 0 (with massless drums, a "
         "0 N command). Failed: turned over (tilt above "
         f"{TURNED_OVER_DEG:g} deg) or lost (1 m outside the workspace; the run stops there, "
@@ -188,12 +194,19 @@ def mujoco_table(out: Path, controllers: list[str], mode: str = "mujoco",
 
 COLUMNS = [("controller", "controller"), ("trajectory", "trajectory"),
            ("rms_m", "RMS (mm)"), ("max_m", "max (mm)"), ("tilt_max_deg", "tilt max (deg)"),
-           ("tilt_rms_deg", "tilt RMS (deg)"), ("slack", "slack periods"),
-           ("failed", "failed")]
+           ("tilt_rms_deg", "tilt RMS (deg)"),
+           ("rest_angle_max_deg", "from rest max (deg)"),
+           ("moving_rest_angle_max_deg", "from moving rest max / RMS (deg)"),
+           ("slack", "slack periods"), ("failed", "failed")]
+DEGREE_KEYS = ("tilt_max_deg", "tilt_rms_deg", "rest_angle_max_deg")
 
 
 def _degrees(value: Any) -> str:
     return "–" if value is None else f"{value:.1f}"
+
+
+def _max_rms(high: float | None, rms: float | None) -> str:
+    return "–" if high is None or rms is None else f"{high:.1f} / {rms:.2f}"
 
 
 def mujoco_table_markdown(result: dict[str, Any]) -> str:
@@ -202,7 +215,8 @@ def mujoco_table_markdown(result: dict[str, Any]) -> str:
     for key, plant in result["plants"].items():
         for protocol in ("timed", "waypoint"):
             rows = [{**r, "slack": f"{r['slack_periods']} / {r['periods']}"
-                     if "periods" in r else None}
+                     if "periods" in r else None, "moving_rest_angle_max_deg": _max_rms(
+                         r.get("moving_rest_angle_max_deg"), r.get("moving_rest_angle_rms_deg"))}
                     for r in result["rows"] if r["plant"] == key and r["protocol"] == protocol]
             if not rows:
                 continue
@@ -212,7 +226,7 @@ def mujoco_table_markdown(result: dict[str, Any]) -> str:
             parts.append(markdown_table(
                 rows, COLUMNS, title,
                 formats={"rms_m": millimetres, "max_m": millimetres,
-                         "tilt_max_deg": _degrees, "tilt_rms_deg": _degrees}))
+                         **dict.fromkeys(DEGREE_KEYS, _degrees)}))
     head = "# MuJoCo plants: every controller, both protocols\n\n" + "\n".join(
         f"- {n}" for n in result["notes"]) + "\n\n"
     return head + "\n".join(p.replace("# ", "## ", 1) for p in parts)

@@ -28,6 +28,7 @@ import numpy as np
 
 from cdpr_ros.control.base import Controller, Setpoint, State
 from cdpr_ros.evaluation.box_tracking import start_orientation
+from cdpr_ros.model.box_statics import log_so3, rot_of_quat
 from cdpr_ros.model.dynamics import Realism
 from cdpr_ros.model.plants import AnyPlant, make_plant
 from cdpr_ros.model.robot import RobotDescription
@@ -51,7 +52,8 @@ def measured(plant: Any) -> State:
 
 
 class BodyLog:
-    """Per control period, on a plant with a body: tilt (rad) and whether a cable is slack."""
+    """Per control period, on a plant with a body: tilt (rad), whether a cable is slack and,
+    for a box, its angle to the rest at its position (:class:`RestAngles`)."""
 
     def __init__(self, plant: Any, robot: RobotDescription) -> None:
         self.plant = plant
@@ -61,10 +63,13 @@ class BodyLog:
         self.tilts: list[float] = []
         self.slack: list[bool] = []
         self.lost_at: float | None = None
+        self.rests = RestAngles(robot) if (
+            self.active and not robot.mechanics.end_effector.is_point) else None
 
-    def record(self, time: float) -> bool:
-        """Log the period that ends at ``time``; False once the run has diverged (state not
-        finite, or the end effector :data:`LOST_MARGIN_M` outside the workspace)."""
+    def record(self, time: float, accel: np.ndarray | None = None) -> bool:
+        """Log the period that ends at ``time`` (``accel``: the reference's acceleration
+        then, for the moving rest; None: not known); False once the run has diverged (state
+        not finite, or the end effector :data:`LOST_MARGIN_M` outside the workspace)."""
         if not self.active:
             return True
         p = self.plant.position[0]
@@ -73,20 +78,76 @@ class BodyLog:
         if self.lost_at is None and not (np.all(np.isfinite(p)) and np.all(p >= self.low)
                                          and np.all(p <= self.high)):
             self.lost_at = time
+        if self.rests is not None and self.lost_at is None:
+            self.rests.record(p, self.plant.orientation[0], accel)
         return self.lost_at is None
 
     def summary(self) -> dict[str, Any]:
-        """Tilt (max, RMS, degrees), slack periods, turned over, diverged (empty: no body)."""
+        """Tilt (max, RMS, degrees), slack periods, turned over, diverged, the angles to the
+        rests (a box; None where not measured) (empty: no body)."""
         if not self.active:
             return {}
         tilt = np.degrees(np.nan_to_num(np.array(self.tilts or [0.0]), nan=180.0))
         turned = np.flatnonzero(tilt > TURNED_OVER_DEG)
+        rests = self.rests.summary() if self.rests is not None else RestAngles.NONE
         return {"tilt_max_deg": float(np.max(tilt)),
                 "tilt_rms_deg": float(np.sqrt(np.mean(tilt**2))),
                 "slack_periods": int(np.sum(self.slack)), "periods": len(self.slack),
                 "turned_over": bool(len(turned)),
                 "turned_over_period": int(turned[0]) + 1 if len(turned) else None,
-                "diverged_at_s": self.lost_at}
+                "diverged_at_s": self.lost_at, **rests}
+
+
+class RestAngles:
+    """The box's angle (deg) to two rests at its position each period: the **static** rest
+    (force and moment balanced against the weight, as a box held still hangs) and, where the
+    reference's acceleration ``a`` is known, the **moving** rest (balanced with the cables
+    supplying ``m (a - g)``: where a box that follows the reference without swinging hangs;
+    four tensions set the force and one moment, so the orientation is not the controller's
+    to choose). Both as :meth:`~cdpr_ros.control.box_model_based.BoxModelBasedController.
+    reference` computes them (tensions nearest mid-range, the MuJoCo model's cable paths over
+    the pulleys), each started from the period before."""
+
+    NONE = {"rest_angle_max_deg": None, "rest_angle_rms_deg": None,
+            "moving_rest_angle_max_deg": None, "moving_rest_angle_rms_deg": None}
+
+    def __init__(self, robot: RobotDescription) -> None:
+        from cdpr_ros.control.box_model_based import BoxModelBasedController
+
+        self.model = BoxModelBasedController(robot)
+        self.static: list[float] = []
+        self.moving: list[float] = []
+        self._near: dict[str, np.ndarray | None] = {"static": None, "moving": None}
+
+    def _angle(self, which: str, position: np.ndarray, rot: np.ndarray,
+               accel: np.ndarray) -> float:
+        start = self._near[which]
+        if start is None:  # the first period: settle from upright as static_rest does
+            start = np.eye(3)
+            for _ in range(2):
+                start = self.model.reference(position, accel, start)[0]
+        rest = self.model.reference(position, accel, start)[0]
+        self._near[which] = rest
+        return float(np.degrees(np.linalg.norm(log_so3(rot @ rest.T))))
+
+    def record(self, position: np.ndarray, orientation: np.ndarray,
+               accel: np.ndarray | None) -> None:
+        rot = rot_of_quat(orientation)
+        self.static.append(self._angle("static", position, rot, np.zeros(3)))
+        if accel is not None:
+            self.moving.append(self._angle("moving", position, rot,
+                                           np.asarray(accel, dtype=np.float64)))
+
+    def summary(self) -> dict[str, float | None]:
+        def stats(values: list[float]) -> tuple[float | None, float | None]:
+            if not values:
+                return None, None
+            arr = np.array(values)
+            return float(arr.max()), float(np.sqrt(np.mean(arr**2)))
+        s_max, s_rms = stats(self.static)
+        m_max, m_rms = stats(self.moving)
+        return {"rest_angle_max_deg": s_max, "rest_angle_rms_deg": s_rms,
+                "moving_rest_angle_max_deg": m_max, "moving_rest_angle_rms_deg": m_rms}
 
 
 def reset_at_rest(plant: AnyPlant, robot: RobotDescription, position: np.ndarray,
@@ -370,7 +431,7 @@ def run_timed(
         ref = trajectory.sample(times[k])
         positions[k] = plant.position[0]
         refs[k] = ref.position
-        going = log.record(times[k]) if k else True
+        going = log.record(times[k], ref.acceleration) if k else True
         if k == n_steps or not going:
             break
         cmd = controller.compute(measured(plant),

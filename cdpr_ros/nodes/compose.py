@@ -27,6 +27,8 @@ COMPOSABLE: dict[str, str] = {
     "sim_node": "sim_node.sim_node:SimNode",
     "pid_controller": "cdpr_ros.nodes.pid_controller:PIDControllerNode",
     "model_based_controller": "cdpr_ros.nodes.model_based_controller:ModelBasedControllerNode",
+    "box_model_based_controller":
+        "cdpr_ros.nodes.box_model_based_controller:BoxModelBasedControllerNode",
     "policy_controller": "cdpr_ros.nodes.policy_controller:PolicyControllerNode",
     "trajectory_publisher": "cdpr_ros.nodes.trajectory_publisher:TrajectoryPublisher",
     "command_arbiter": "cdpr_ros.nodes.command_arbiter:CommandArbiter",

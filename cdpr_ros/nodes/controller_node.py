@@ -34,6 +34,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
+from rclpy.subscription import Subscription
 from rclpy.timer import Timer
 
 from cdpr_ros.control.base import Controller, State
@@ -94,7 +95,8 @@ class ControllerNode(Node):
 
     A subclass passes its table (``PARAMETERS + ...``), builds its controller from
     :attr:`values` and calls :meth:`start`; it may override :meth:`start_error`,
-    :meth:`change_error` and :meth:`apply_parameters`.
+    :meth:`change_error` and :meth:`apply_parameters`, and take its state from another topic
+    (:meth:`subscribe_state`, :meth:`measure`: the box controller reads ``cdpr/odometry``).
     """
 
     def __init__(self, node_name: str, parameters: ParameterTable, **kwargs: Any) -> None:
@@ -108,13 +110,13 @@ class ControllerNode(Node):
         self.lockstep = self.values["trigger"] == "state"
         self.controller_name: str = self.values["controller_name"]
         self.dt = 1.0 / self.values["control_rate"]  # control period, s
-        self.state: EndEffectorState | None = None
+        self.state: Any = None  # the newest state message (header: stamp, frame)
+        self.measured: State | None = None  # ... and what the controller reads of it
         self.tracker = SetpointTracker()
         self.pairing = StampPairing()
         self.tick_trigger = TickTrigger(fresh_window(self.dt))
         self.pub = self.create_publisher(CableForces, self.values["output_topic"], COMMAND_QOS)
-        self.state_sub = self.create_subscription(EndEffectorState, STATE_TOPIC, self._on_state,
-                                                  STATE_QOS)
+        self.state_sub = self.subscribe_state()
         setpoint_qos = SETPOINT_QOS
         if self.lockstep:  # a burst of setpoints ahead of the sim: none dropped
             setpoint_qos = QoSProfile(depth=PAIRING_CAPACITY, history=SETPOINT_QOS.history,
@@ -161,6 +163,15 @@ class ControllerNode(Node):
         """The subclass's extra diagnostics values."""
         return {}
 
+    def subscribe_state(self) -> Subscription:
+        """The subscription the loop's state comes from: ``cdpr/state``."""
+        return self.create_subscription(EndEffectorState, STATE_TOPIC, self._on_state,
+                                        STATE_QOS)
+
+    def measure(self, msg: Any) -> State:
+        """What the controller reads of a state message (position and velocity)."""
+        return State(xyz(msg.position), xyz(msg.velocity))
+
     # ------------------------------------------------------------------- parameters
     def _apply(self, changes: dict[str, Any]) -> None:
         self.values = self.parameters.values(self)
@@ -176,15 +187,17 @@ class ControllerNode(Node):
         self.apply_parameters(changes)
 
     # ------------------------------------------------------------------------ inputs
-    def _on_state(self, msg: EndEffectorState) -> None:
-        p, v = xyz(msg.position), xyz(msg.velocity)
-        if not (np.all(np.isfinite(p)) and np.all(np.isfinite(v))):
+    def _on_state(self, msg: Any) -> None:
+        measured = self.measure(msg)
+        if not all(np.all(np.isfinite(x)) for x in (
+                measured.position, measured.velocity, measured.orientation,
+                measured.angular_velocity) if x is not None):
             self.get_logger().warning("ignoring a state with non-finite values",
                                       throttle_duration_sec=1.0)
             return
-        self.state = msg
+        self.state, self.measured = msg, measured
         self._state_at = time.monotonic()
-        self.tracker.observe(p)
+        self.tracker.observe(measured.position)
         if self.lockstep:
             self._try_lockstep()
         elif self.tick_trigger.state(self._state_at):
@@ -220,10 +233,9 @@ class ControllerNode(Node):
 
     def _publish_command(self) -> None:
         state = self.state
-        assert state is not None
+        assert state is not None and self.measured is not None
         setpoint = self.tracker.current(stamp_to_ns(state.header.stamp))
-        tensions = self.controller.compute(State(xyz(state.position), xyz(state.velocity)),
-                                           setpoint, self.dt)
+        tensions = self.controller.compute(self.measured, setpoint, self.dt)
         msg = CableForces(controller=self.controller_name)
         msg.header.stamp = state.header.stamp
         msg.header.frame_id = state.header.frame_id

@@ -73,6 +73,15 @@ def _diagonal(std: float) -> np.ndarray:
     return cov
 
 
+def world_twist(msg: Any) -> tuple[np.ndarray, np.ndarray]:
+    """(linear (3,), angular (3,)) velocity of an Odometry message in its parent frame (m/s,
+    rad/s): the child-frame twist turned back by the pose's orientation (R v, R w)."""
+    rot = rotation_matrix(pose_of(msg)[1])
+    t = msg.twist.twist
+    return (rot @ np.array([t.linear.x, t.linear.y, t.linear.z]),
+            rot @ np.array([t.angular.x, t.angular.y, t.angular.z]))
+
+
 def pose_of(msg: Any) -> tuple[np.ndarray, np.ndarray]:
     """(position (3,), orientation w x y z (4,)) of an Odometry message."""
     p, q = msg.pose.pose.position, msg.pose.pose.orientation
