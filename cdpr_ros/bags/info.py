@@ -11,7 +11,7 @@ from rosbags.interfaces import MessageDefinitionFormat
 from cdpr_ros.bags.metadata import ACTIVE_DIR, STORAGE_SUFFIXES, read_metadata, split_files
 from cdpr_ros.bags.qos import describe_qos
 from cdpr_ros.bags.reader import BagReader
-from cdpr_ros.bags.writer import LOST_KEY
+from cdpr_ros.bags.writer import DROPPED_KEY, LOST_KEY
 
 
 @dataclass
@@ -38,6 +38,7 @@ class BagSummary:
     incomplete: list[str] = field(default_factory=list)
     unlisted: list[str] = field(default_factory=list)
     lost: dict[str, int] = field(default_factory=dict)  # the recorder's lost-message counts
+    dropped: dict[str, int] = field(default_factory=dict)  # dropped by the recorder (its cache)
 
     @property
     def duration_s(self) -> float:
@@ -79,14 +80,14 @@ def summarize(path: str | Path) -> BagSummary:
             topics=sorted(topics.values(), key=lambda t: t.name), incomplete=incomplete,
             unlisted=sorted(p.name for p in split_files(path) if p.name not in files)
             if path.is_dir() and meta else [],
-            lost=_lost(meta),
+            lost=_counts(meta, LOST_KEY), dropped=_counts(meta, DROPPED_KEY),
         )
 
 
-def _lost(meta: dict) -> dict[str, int]:
-    """The recorder's lost-message counts from metadata.yaml's custom_data ({} if none or
-    unreadable: another recorder's key of the same name says nothing about losses)."""
-    text = (meta.get("custom_data") or {}).get(LOST_KEY)
+def _counts(meta: dict, key: str) -> dict[str, int]:
+    """The recorder's per-topic counts under ``key`` of metadata.yaml's custom_data (lost,
+    dropped; {} if none or unreadable: another recorder's key of the same name says nothing)."""
+    text = (meta.get("custom_data") or {}).get(key)
     try:
         counts = json.loads(text) if text else {}
         return {str(k): int(v) for k, v in counts.items()}
@@ -126,6 +127,10 @@ def format_summary(summary: BagSummary) -> str:
     if any(summary.lost.values()):
         lines.append("Lost while recording (gaps in the publishers' sequence numbers): "
                      + ", ".join(f"{topic} {count}" for topic, count in summary.lost.items()
+                                 if count))
+    if any(summary.dropped.values()):
+        lines.append("Dropped by the recorder (its write cache was full, max_cache_size): "
+                     + ", ".join(f"{topic} {count}" for topic, count in summary.dropped.items()
                                  if count))
     missing = [t.name for t in summary.topics if t.definition == "none"]
     if missing:

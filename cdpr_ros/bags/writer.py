@@ -23,6 +23,7 @@ from cdpr_ros.bags.metadata import ACTIVE_DIR, time_span, write_metadata
 
 STORAGES = ("mcap", "sqlite3")
 LOST_KEY = "lost_messages"  # custom_data: JSON {topic: count} of messages lost (bags.lost)
+DROPPED_KEY = "dropped_messages"  # custom_data: JSON {topic: count} the recorder dropped (cache)
 COMPRESSIONS = ("none", "zstd")
 LOCK_FILE = ".lock"  # in .active/: flock'ed while a BagWriter writes (the kernel drops it at death)
 FLUSH_PERIOD = 0.5  # s: the default longest time a written message waits to be put on disk
@@ -90,6 +91,7 @@ class BagWriter:
         self.custom_data = dict(custom_data or {})
         self.topics: dict[str, TopicSpec] = {}
         self.lost: dict[str, int] = {}  # topic -> messages the middleware reported lost
+        self.dropped: dict[str, int] = {}  # topic -> messages the recorder dropped (bags.cache)
         self.closed_files: list[Path] = []
         self.message_count = 0
         self._meta: dict[str, Any] | None = None
@@ -313,10 +315,12 @@ class BagWriter:
         start, duration = time_span(meta["files"])
         meta["starting_time"] = {"nanoseconds_since_epoch": start}
         meta["duration"] = {"nanoseconds": duration}
-        if self.lost:  # as of this split's close: the last metadata.yaml has the final counts
-            custom = dict(meta.get("custom_data") or {})
-            custom[LOST_KEY] = json.dumps(dict(sorted(self.lost.items())))
-            meta["custom_data"] = custom
+        # as of this split's close: the last metadata.yaml has the final counts
+        for custom_key, counts in ((LOST_KEY, self.lost), (DROPPED_KEY, self.dropped)):
+            if counts:
+                custom = dict(meta.get("custom_data") or {})
+                custom[custom_key] = json.dumps(dict(sorted(counts.items())))
+                meta["custom_data"] = custom
         return meta
 
 

@@ -10,12 +10,33 @@ recover <output>` salvages the split it left under .active/. `snapshot_mode` kee
 `max_cache_duration` in memory and writes it on `~/snapshot`. Messages lost on the way (gaps in
 each publisher's sequence numbers, cdpr_ros.bags.lost) are counted per topic (metadata.yaml's
 custom_data, `cdpr-bag info`, /diagnostics `cdpr/bag_recorder`).
+
+The callbacks never wait on the disk: they only push (topic, stamp, bytes) into a bounded
+double-buffered cache (cdpr_ros.bags.cache, as rosbag2's), and a writer thread swaps its buffers
+and writes each full one as a batch, then checks the time split and the flush. A message that
+finds its buffer full (`max_cache_size`) is dropped and counted per topic as dropped by the
+recorder, beside the lost count. A clean stop (SIGINT, SIGTERM) drains the cache before the bag
+is closed: nothing pushed is lost.
+
+Thread safety: the BagWriter belongs to the writer thread: it is made (the node's start waits
+for it, and raises its error), written, split, flushed and closed there and nowhere else. Not a
+lock shared with the executor, because a sqlite3 split's connection refuses any thread but the
+one that opened it, and one owner needs no lock. The `~/split_bagfile` and `~/snapshot`
+services hand the thread a request and wait for its answer (the file closed); before a request
+the thread writes what the cache holds, so a requested split closes with every message received
+before it. Parameter changes only set the writer's max_duration_ns / max_size (an int each);
+the executor only reads its counters; the lost and dropped counts reach it as copies made on
+the writer thread.
 """
 
 from __future__ import annotations
 
 import sys
+import threading
 import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from datetime import datetime
 from functools import partial
 from typing import Any
@@ -40,6 +61,7 @@ from cdpr_ros.bags import (
     qos_from_profile,
     regex_error,
 )
+from cdpr_ros.bags.cache import MessageCache
 from cdpr_ros.bags.lost import SequenceGaps
 from cdpr_ros.bags.writer import FLUSH_PERIOD
 from cdpr_ros.ros.contract import adapted_qos
@@ -50,6 +72,9 @@ from cdpr_ros.ros.scheduling import SCHEDULING
 
 SUBSCRIPTION_DEPTH = 1000  # keep-last depth of the recording subscriptions
 SPLIT_CHECK_PERIOD = 0.1  # s: how often an idle split is checked (max_bag_duration, flush)
+BATCH_PERIOD = 0.02  # s: the writer thread writes at most this often while messages come
+MAX_CACHE_SIZE = 100 * 1024 * 1024  # bytes: the default bound of each buffer of the cache
+REQUEST_TIMEOUT = 60.0  # s: the longest a service waits for the writer thread's answer
 
 PARAMETERS = ParameterTable(
     Param("output", "", "bag folder to create (refused if it exists); default "
@@ -90,8 +115,10 @@ PARAMETERS = ParameterTable(
           "record --snapshot-mode)", read_only=True),
     Param("max_cache_duration", 10.0, "snapshot mode: the time of messages kept", unit="s",
           low=0.01, high=86400.0, read_only=True),
-    Param("max_cache_size", 0, "snapshot mode: at most this much message data kept (0: no "
-          "limit but the duration)", unit="bytes", low=0, high=2**62, read_only=True),
+    Param("max_cache_size", MAX_CACHE_SIZE, "message data each buffer of the write cache "
+          "holds while the disk lags (a message beyond it is dropped and counted; at worst "
+          "twice this in memory); snapshot mode: at most this much message data kept (0: no "
+          "limit)", unit="bytes", low=0, high=2**62, read_only=True),
 ) + SCHEDULING
 DIAGNOSTIC_NAME = "cdpr/bag_recorder"
 
@@ -112,6 +139,16 @@ def validate(changes: dict[str, Any], values: dict[str, Any]) -> str | None:
     return None
 
 
+@dataclass
+class WriterRequest:
+    """Work for the writer thread (a service's): ``run(writer)`` gives the answer's text."""
+
+    run: Callable[[BagWriter], str]
+    done: threading.Event = field(default_factory=threading.Event)
+    answer: str = ""
+    error: str | None = None
+
+
 class BagRecorder(Node):
     """Records `topics`, topics matching `regex`, or `all` topics (discovered as they appear)."""
 
@@ -130,17 +167,24 @@ class BagRecorder(Node):
         self._snapshot = SnapshotBuffer(int(values["max_cache_duration"] * 1e9),
                                         values["max_cache_size"]) \
             if values["snapshot_mode"] else None
-        self._writer = BagWriter(  # a snapshot is one split: no time or size splits then
-            output, storage=values["storage"], compression=values["compression"],
-            max_duration_ns=0 if self._snapshot else int(values["max_bag_duration"] * 1e9),
-            max_size=0 if self._snapshot else values["max_bag_size"],
-            flush_period=values["flush_period"],
-            custom_data={"recorder": "cdpr_ros bag_recorder"})
         # use_sim_time: what arrives before the first /clock has no time to be stamped with;
         # it waits here and is stamped with the first clock time (not 0)
         self._before_clock: list[tuple[str, bytes]] = []
         self._subs: dict[str, Subscription] = {}
         self._gaps = SequenceGaps()
+        self._cache = MessageCache(0 if self._snapshot else values["max_cache_size"])
+        self._write_error: BaseException | None = None
+        self._new_topics: deque[tuple[TopicSpec, bool]] = deque()  # added by the writer thread
+        self._requests: deque[WriterRequest] = deque()
+        self._dropping: set[str] = set()  # topics whose first drop was logged
+        self._finished = False  # the writer thread closed the bag
+        writer = self._start_writer(partial(
+            BagWriter, output, storage=values["storage"], compression=values["compression"],
+            # a snapshot is one split: no time or size splits then
+            max_duration_ns=0 if self._snapshot else int(values["max_bag_duration"] * 1e9),
+            max_size=0 if self._snapshot else values["max_bag_size"],
+            flush_period=values["flush_period"],
+            custom_data={"recorder": "cdpr_ros bag_recorder"}))
         self._skipped: set[str] = set()
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(values["discovery_period"], self._discover, clock=steady)
@@ -152,8 +196,8 @@ class BagRecorder(Node):
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_timer(1.0, self._publish_diagnostics, clock=steady)
         self.get_logger().info(
-            f"recording {self._selection.describe()} into {self._writer.path} "
-            f"({self._writer.storage}, compression {self._writer.compression})"
+            f"recording {self._selection.describe()} into {writer.path} "
+            f"({writer.storage}, compression {writer.compression})"
             f"{' [paused]' if self._paused else ''}"
             + (f" [snapshot mode: the last {values['max_cache_duration']} s in memory, written "
                "on ~/snapshot]" if self._snapshot else ""))
@@ -194,7 +238,8 @@ class BagRecorder(Node):
         assert self._writer is not None
         recording = adapted_qos(offered, SUBSCRIPTION_DEPTH)
         repeat = self._repeat and recording.durability == DurabilityPolicy.TRANSIENT_LOCAL
-        self._writer.add_topic(TopicSpec(topic, msgtype, msgdef, rihs01, tuple(qos)), repeat)
+        # added to the bag by the writer thread, before any message of the topic is written
+        self._new_topics.append((TopicSpec(topic, msgtype, msgdef, rihs01, tuple(qos)), repeat))
         # no message-lost event (cdpr_ros.bags.lost: it deadlocks the Jazzy rmw_fastrtps under
         # a flood); the sequence numbers in the message info count the losses instead
         self._subs[topic] = self.create_subscription(
@@ -212,9 +257,9 @@ class BagRecorder(Node):
     def _on_message(self, topic: str, data: bytes, info: Any) -> None:
         if self._writer is None:
             return
-        if self._gaps.observe(topic, int(info["publication_sequence_number"] or 0),
-                              self._subs[topic].get_publisher_count):
-            self._on_lost(topic)
+        if gap := self._gaps.observe(topic, int(info["publication_sequence_number"] or 0),
+                                     self._subs[topic].get_publisher_count):
+            self._on_lost(topic, gap)
         if self._paused:
             return
         now = self.get_clock().now().nanoseconds
@@ -230,9 +275,12 @@ class BagRecorder(Node):
         if self._snapshot is not None:
             self._snapshot.append(topic, stamp, data)
             return
-        closed = self._writer.write(topic, stamp, data)
-        if closed is not None:
-            self.get_logger().info(f"closed split {closed.name}")
+        if not self._cache.push(topic, stamp, data) and not self._cache.closed \
+                and topic not in self._dropping:
+            self._dropping.add(topic)
+            self.get_logger().warning(
+                f"dropping messages of {topic}: the write cache is full (max_cache_size "
+                f"{self._cache.max_bytes} bytes, the disk lags); /diagnostics has the count")
 
     def _flush_before_clock(self, now: int) -> None:
         waiting, self._before_clock = self._before_clock, []
@@ -241,42 +289,134 @@ class BagRecorder(Node):
         for topic, data in waiting:
             self._store(topic, now, data)
 
-    def _on_lost(self, topic: str) -> None:
-        """A gap in the sequence numbers: the running total for the topic."""
-        assert self._writer is not None
-        before = self._writer.lost.get(topic, 0)
-        self._writer.lost[topic] = self._gaps.lost[topic]
-        if before == 0:
+    def _on_lost(self, topic: str, gap: int) -> None:
+        """A gap in the sequence numbers (the running total is in self._gaps.lost)."""
+        if self._gaps.lost[topic] == gap:  # the first one
             self.get_logger().warning(
                 f"messages lost on {topic} (gaps in the publisher's sequence numbers, "
                 f"{self._gaps.lost[topic]} so far); /diagnostics has the count")
 
     def _check_split(self) -> None:
-        writer = self._writer
-        if writer is None:
+        """The executor's share of the housekeeping (the writer thread checks the splits)."""
+        if self._write_error is not None and not self._thread.is_alive():
+            raise self._write_error  # here, as a write error in a callback was
+        if self._writer is None:
             return
         for topic, sub in self._subs.items():  # a topic is counted while it has one publisher
             self._gaps.publishers(topic, sub.get_publisher_count())
         now = self.get_clock().now().nanoseconds
         if self._before_clock and now != 0:
             self._flush_before_clock(now)
-        if writer.split_due(now):
-            self.get_logger().info(f"closed split {writer.split().name}")
-        writer.flush_if_due()
+
+    # -- the writer thread --------------------------------------------------------------------
+
+    def _start_writer(self, make: Callable[[], BagWriter]) -> BagWriter:
+        """Start the writer thread; it makes the writer with ``make`` (its error is raised)."""
+        made = threading.Event()
+        self._thread = threading.Thread(target=self._write_loop, args=(make, made),
+                                        name="bag_writer", daemon=True)
+        self._thread.start()
+        made.wait()
+        if self._writer is None:  # the folder exists, cannot be made, ...
+            raise self._write_error or BagError("the bag writer did not start")
+        return self._writer
+
+    def _write_loop(self, make: Callable[[], BagWriter], made: threading.Event) -> None:
+        """Make the BagWriter, then write the cache's batches and answer the requests until the
+        cache is closed and empty; then close the bag. The writer is used nowhere else."""
+        try:
+            self._writer = writer = make()
+        except BaseException as exc:
+            self._write_error = exc
+            return
+        finally:
+            made.set()
+        try:
+            while True:
+                if self._cache.wait(SPLIT_CHECK_PERIOD) and not (
+                        self._requests or self._cache.closed):
+                    # let a batch gather: one wake-up per BATCH_PERIOD, not one per message,
+                    # so the callbacks keep the GIL (measured: woken per message, the
+                    # recorder alone lost 19 214 of 50 000 at 10 k msg/s; 0 before the thread)
+                    time.sleep(BATCH_PERIOD)
+                self._write_batch(writer, self._cache.swap())
+                while self._requests:
+                    self._answer(writer, self._requests.popleft())
+                if self._cache.finished:
+                    break
+                if writer.split_due(self.get_clock().now().nanoseconds):
+                    self._closed_split(writer.split())
+                writer.flush_if_due()
+            self._write_batch(writer, [])  # the final counts, and topics never written
+            writer.close()
+            self._finished = True
+        except BaseException as exc:  # told by _check_split (the executor) and close()
+            self._write_error = exc
+            self._cache.close()
+        finally:
+            while self._requests:
+                self._answer(writer, self._requests.popleft(), refuse=True)
+
+    def _write_batch(self, writer: BagWriter, batch: list[tuple[str, int, bytes]]) -> None:
+        """Write ``batch`` after the topics subscribed to since the last one; the counts go
+        with it into the writer (writer thread)."""
+        while self._new_topics:
+            writer.add_topic(*self._new_topics.popleft())
+        writer.lost = dict(self._gaps.lost)
+        writer.dropped = self._cache.dropped()
+        for topic, stamp, data in batch:
+            closed = writer.write(topic, stamp, data)
+            if closed is not None:
+                self._closed_split(closed)
+
+    def _answer(self, writer: BagWriter, request: WriterRequest, refuse: bool = False) -> None:
+        """Run a service's request, after what the cache holds (writer thread)."""
+        try:
+            if refuse:
+                request.error = "the bag writer has stopped"
+            else:
+                self._write_batch(writer, self._cache.swap())
+                request.answer = request.run(writer)
+        except BagError as exc:
+            request.error = str(exc)
+        finally:
+            request.done.set()
+
+    def _ask(self, run: Callable[[BagWriter], str]) -> tuple[bool, str]:
+        """Have the writer thread ``run`` (a service's work) and wait for it: (ok, text)."""
+        request = WriterRequest(run)
+        self._requests.append(request)
+        self._cache.kick()
+        deadline = time.monotonic() + REQUEST_TIMEOUT
+        while not request.done.wait(0.05):
+            if not self._thread.is_alive() and not request.done.is_set():
+                return False, "the bag writer has stopped"
+            if time.monotonic() > deadline:
+                return False, f"the bag writer did not answer within {REQUEST_TIMEOUT} s"
+        return (False, request.error) if request.error is not None else (True, request.answer)
+
+    def _closed_split(self, closed: Any, why: str = "") -> None:
+        self.get_logger().info(f"closed split {closed.name}{why}")
 
     def _publish_diagnostics(self) -> None:
         writer = self._writer
         if writer is None:
             return
-        lost = sum(writer.lost.values())
+        lost_counts, dropped_counts = dict(self._gaps.lost), self._cache.dropped()
+        lost, dropped = sum(lost_counts.values()), sum(dropped_counts.values())
+        problems = [f"{lost} message(s) lost"] * bool(lost) \
+            + [f"{dropped} message(s) dropped by the recorder"] * bool(dropped)
         status = DiagnosticStatus(
-            level=DiagnosticStatus.WARN if lost else DiagnosticStatus.OK,
+            level=DiagnosticStatus.WARN if problems else DiagnosticStatus.OK,
             name=DIAGNOSTIC_NAME, hardware_id=self.get_name(),
-            message=f"{lost} message(s) lost" if lost else "recording")
+            message=", ".join(problems) or "recording")
         values = {"messages": str(writer.message_count), "split": str(writer.split_index),
                   "topics": str(len(self._subs)), "paused": str(self._paused).lower(),
-                  "lost": str(lost), "waiting_for_clock": str(len(self._before_clock))}
-        values.update({f"lost {topic}": str(n) for topic, n in sorted(writer.lost.items())})
+                  "lost": str(lost), "dropped": str(dropped),
+                  "cache_messages": str(len(self._cache)), "cache_bytes": str(self._cache.size),
+                  "waiting_for_clock": str(len(self._before_clock))}
+        values.update({f"lost {topic}": str(n) for topic, n in sorted(lost_counts.items())})
+        values.update({f"dropped {topic}": str(n) for topic, n in sorted(dropped_counts.items())})
         if self._gaps.uncounted():
             values["lost not counted (several publishers)"] = " ".join(self._gaps.uncounted())
         if self._snapshot is not None:
@@ -300,10 +440,11 @@ class BagRecorder(Node):
         return resp
 
     def _srv_split(self, _req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
-        assert self._writer is not None
-        closed = self._writer.split()
-        self.get_logger().info(f"closed split {closed.name} (requested)")
-        resp.success, resp.message = True, f"closed {closed.name}"
+        # what came before the request goes into the split it closes (_answer)
+        resp.success, text = self._ask(lambda writer: writer.split().name)
+        resp.message = f"closed {text}" if resp.success else text
+        if resp.success:
+            self.get_logger().info(f"closed split {text} (requested)")
         return resp
 
     def _srv_snapshot(self, _req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
@@ -315,31 +456,35 @@ class BagRecorder(Node):
         if not items:
             resp.success, resp.message = False, "nothing buffered yet"
             return resp
-        for topic, stamp, data in items:
-            self._writer.write(topic, stamp, data)
-        closed = self._writer.split()
-        resp.success, resp.message = True, f"wrote {len(items)} message(s) into {closed.name}"
+
+        def write(writer: BagWriter) -> str:
+            self._write_batch(writer, items)
+            return f"wrote {len(items)} message(s) into {writer.split().name}"
+
+        resp.success, resp.message = self._ask(write)
         self.get_logger().info(resp.message)
         return resp
 
     def close(self) -> None:
-        """Close the open split and write metadata.yaml (run_node calls this on exit)."""
+        """Write what the cache holds, close the open split and write metadata.yaml, on the
+        writer thread, and wait for it (run_node calls this on exit, once the callbacks have
+        stopped)."""
         writer = self._writer
         if writer is None:
             return
         started = time.monotonic()
-        try:
-            if self._before_clock:  # no /clock ever came: kept, at time 0
-                print(f"[bag_recorder] no /clock came: {len(self._before_clock)} message(s) "
-                      "stored at time 0", file=sys.stderr)
-                self._flush_before_clock(0)
-            if self._snapshot is not None and len(self._snapshot):
-                print(f"[bag_recorder] snapshot mode: {len(self._snapshot)} buffered "
-                      "message(s) not written (no ~/snapshot after them)", file=sys.stderr)
-            self._writer = None
-            writer.close()
-        except BagError as exc:
-            print(f"[bag_recorder] error: {exc}", file=sys.stderr)
+        if self._before_clock:  # no /clock ever came: kept, at time 0
+            print(f"[bag_recorder] no /clock came: {len(self._before_clock)} message(s) "
+                  "stored at time 0", file=sys.stderr)
+            self._flush_before_clock(0)
+        self._cache.close()  # the thread writes what is left, closes the bag, then ends
+        self._thread.join()
+        self._writer = None
+        if self._snapshot is not None and len(self._snapshot):
+            print(f"[bag_recorder] snapshot mode: {len(self._snapshot)} buffered "
+                  "message(s) not written (no ~/snapshot after them)", file=sys.stderr)
+        if not self._finished:
+            print(f"[bag_recorder] error: {self._write_error}", file=sys.stderr)
             return
         print(f"[bag_recorder] wrote {writer.path}: {writer.message_count} messages in "
               f"{len(writer.closed_files)} file(s) ({time.monotonic() - started:.2f} s to close)",
