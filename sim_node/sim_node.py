@@ -39,7 +39,7 @@ from typing import Any
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from cdpr_msgs.msg import CableForces, EndEffectorState
+from cdpr_msgs.msg import EndEffectorState
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from rclpy.timer import Timer
@@ -61,10 +61,11 @@ from cdpr_ros.ros.contract import (
     STATE_QOS,
     STATE_TOPIC,
 )
-from cdpr_ros.ros.conversions import ns_to_stamp, set_xyz, stamp_to_ns
+from cdpr_ros.ros.conversions import ns_to_stamp
 from cdpr_ros.ros.introspection import INTROSPECTION
 from cdpr_ros.ros.odometry import odometry
 from cdpr_ros.ros.params import Param, ParameterTable, finite_vector, period_of
+from cdpr_ros.ros.raw_cdr import RawCableForces, RawState, encode_state, split_stamp
 from cdpr_ros.ros.robot_boundary import RobotBoundary
 from cdpr_ros.ros.runner import run_node
 from cdpr_ros.ros.scheduling import SCHEDULING
@@ -252,14 +253,13 @@ class SimNode(Node):
             self._marker_timer = self.create_timer(1.0 / rate, self._publish_markers)
 
     # ----------------------------------------------------------------------- commands
-    def _on_accepted(self, tensions: np.ndarray, msg: CableForces, now_ns: int) -> None:
+    def _on_accepted(self, tensions: np.ndarray, msg: RawCableForces, now_ns: int) -> None:
         """A command the safety layer passed: from now on (real time) or for this step."""
         stepper = self.stepper
         checked = stepper.check(tensions)  # the plant's own check: passes after acceptance
         assert checked.tensions is not None
         if isinstance(stepper, LockstepStepper):
-            if stepper.on_command(checked.tensions, stamp_to_ns(msg.header.stamp),
-                                  time.monotonic()):
+            if stepper.on_command(checked.tensions, msg.stamp_ns, time.monotonic()):
                 self._guard()
                 self._publish_step(stepper.sim_ns)
         else:
@@ -328,19 +328,15 @@ class SimNode(Node):
         and the tensions applied."""
         plant = self.plant
         p, v = plant.observe()
-        msg = EndEffectorState()
-        msg.header.stamp = ns_to_stamp(stamp_ns, Time)
-        msg.header.frame_id = self.frame_id
-        set_xyz(msg.position, p[0])
-        set_xyz(msg.velocity, v[0])
         if isinstance(plant, MujocoPlant):
-            msg.cable_lengths = plant.cable_lengths[0].tolist()
-            msg.tensions = plant.cable_tensions[0].tolist()
+            lengths, tensions = plant.cable_lengths[0], plant.cable_tensions[0]
         else:
-            msg.cable_lengths = cable_lengths(self.robot.anchors, plant.position[0]).tolist()
-            msg.tensions = plant.applied[0].tolist()
+            lengths = cable_lengths(self.robot.anchors, plant.position[0])
+            tensions = plant.applied[0]
+        # the raw path: the state's CDR bytes written here, no message object
+        self.state_pub.publish(encode_state(RawState(
+            *split_stamp(stamp_ns), self.frame_id, p[0], v[0], lengths, tensions)))
         quat, omega = self._rotation()
-        self.state_pub.publish(msg)
         self.odometry_pub.publish(odometry(
             stamp_ns, self.frame_id, p[0], v[0], quat, omega,
             plant.realism.sensor_noise, plant.realism.velocity_noise))

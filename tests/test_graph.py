@@ -12,6 +12,7 @@ import pytest
 from cdpr_msgs.msg import CableForces, EndEffectorState, TrajectorySetpoint
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.serialization import serialize_message
 
 from cdpr_ros.control.gains import load_gains
 from cdpr_ros.control.pid import PIDController
@@ -190,6 +191,13 @@ def test_malformed_commands_never_reach_the_plant(graph, client):
         pub.publish(msg)
     wait_until(lambda: sim_counts(diags).get("rejected") == "5", 10, "5 rejections", graph)
     assert sim_counts(diags)["clipped"] == "1"
+    # bytes that are no CableForces (the robot reads the raw bytes): each rejected and counted
+    good = serialize_message(msg)
+    for garbage in (good[:9], b"\x00\x07\x00\x00" + good[4:], good + b"\x01" * 8):
+        pub.publish(garbage)
+    wait_until(lambda: sim_counts(diags).get("rejected_malformed") == "3", 10,
+               "3 malformed commands", graph)
+    assert sim_counts(diags)["rejected"] == "8"
     count = len(states)
     time.sleep(0.3)
     assert len(states) > count  # still running

@@ -24,8 +24,9 @@ from rclpy.subscription import Subscription
 from cdpr_ros.control.base import State
 from cdpr_ros.control.box_model_based import CABLE_PATHS, BoxGains, BoxModelBasedController
 from cdpr_ros.nodes.controller_node import PARAMETERS as CONTROLLER_PARAMETERS
-from cdpr_ros.nodes.controller_node import ControllerNode, controller_name_param
+from cdpr_ros.nodes.controller_node import ControllerNode, Measured, controller_name_param
 from cdpr_ros.ros.contract import ODOMETRY_QOS, ODOMETRY_TOPIC
+from cdpr_ros.ros.conversions import stamp_to_ns
 from cdpr_ros.ros.odometry import pose_of, world_twist
 from cdpr_ros.ros.params import Param, ParameterTable
 from cdpr_ros.ros.runner import run_node
@@ -91,8 +92,8 @@ class BoxModelBasedControllerNode(ControllerNode):
         return self.create_subscription(Odometry, ODOMETRY_TOPIC, self._on_state,
                                         ODOMETRY_QOS)
 
-    def measure(self, msg: Any) -> State:
-        return measured_body(msg)
+    def measure(self, msg: Any) -> Measured:
+        return stamp_to_ns(msg.header.stamp), msg.header.frame_id, measured_body(msg)
 
     def change_error(self, changes: dict[str, Any], values: dict[str, Any]) -> str | None:
         try:

@@ -39,9 +39,9 @@ from std_msgs.msg import String
 
 from cdpr_ros.control.arbiter import Arbiter, Change, Level
 from cdpr_ros.ros.contract import COMMAND_QOS, COMMAND_TOPIC, SETPOINT_QOS
-from cdpr_ros.ros.conversions import stamp_to_ns
 from cdpr_ros.ros.introspection import INTROSPECTION
 from cdpr_ros.ros.params import Param, ParameterTable
+from cdpr_ros.ros.raw_cdr import RejectCounter, decode_cable_forces
 from cdpr_ros.ros.runner import run_node
 from cdpr_ros.ros.scheduling import SCHEDULING
 
@@ -76,17 +76,19 @@ class CommandArbiter(Node):
     def __init__(self) -> None:
         super().__init__("command_arbiter")
         values = PARAMETERS.declare(self)
-        self.arbiter: Arbiter[CableForces] = Arbiter(
+        # raw: each command's bytes forwarded as they came (only the stamp is read)
+        self.arbiter: Arbiter[bytes] = Arbiter(
             values["controllers"], values["active_controller"], values["fallback_controllers"],
             max_command_age=values["max_command_age"], stale_periods=values["stale_periods"],
             now=time.monotonic())
         self._own_update = False
+        self.malformed = RejectCounter()  # commands whose bytes were no CableForces
         self.pub = self.create_publisher(CableForces, COMMAND_TOPIC, COMMAND_QOS)
         self.active_pub = self.create_publisher(String, "cdpr/active_controller", SETPOINT_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         for name in self.arbiter.names:
             self.create_subscription(CableForces, f"cdpr/{name}/cable_forces",
-                                     partial(self._on_command, name), COMMAND_QOS)
+                                     partial(self._on_command, name), COMMAND_QOS, raw=True)
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)  # runs in lockstep too
         self.check_timer = self._make_check_timer()
         self.create_timer(1.0, self._publish_diagnostics, clock=self.steady)
@@ -104,9 +106,14 @@ class CommandArbiter(Node):
         return self.create_timer(check_period(self.arbiter.max_command_age), self._check,
                                  clock=self.steady)
 
-    def _on_command(self, name: str, msg: CableForces) -> None:
+    def _on_command(self, name: str, data: bytes) -> None:
+        command = self.malformed.decode(decode_cable_forces, data)
+        if command is None:  # never forwarded: the robot would only reject it
+            self.get_logger().warning(f"dropping a malformed command from {name!r}: "
+                                      f"{self.malformed.last}", throttle_duration_sec=1.0)
+            return
         before = self.arbiter.forwarding_to
-        out = self.arbiter.offer(name, msg, stamp_to_ns(msg.header.stamp), time.monotonic())
+        out = self.arbiter.offer(name, bytes(data), command.stamp_ns, time.monotonic())
         if out is not None:
             self.pub.publish(out)
         if self.arbiter.forwarding_to != before:
@@ -129,6 +136,7 @@ class CommandArbiter(Node):
             result = self.set_parameters([Parameter("active_controller", value=name)])[0]
         finally:
             self._own_update = False
+        self.malformed = RejectCounter()  # commands whose bytes were no CableForces
         if not result.successful:
             self.get_logger().error(f"could not set active_controller to {name!r}: "
                                     f"{result.reason}")
@@ -151,6 +159,7 @@ class CommandArbiter(Node):
                 Level.ERROR: DiagnosticStatus.ERROR}[level]
         status = DiagnosticStatus(level=byte, name=DIAGNOSTIC_NAME, message=message,
                                   hardware_id=self.get_name())
+        values["malformed_commands"] = str(sum(self.malformed.values()))
         status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()

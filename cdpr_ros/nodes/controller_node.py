@@ -57,6 +57,15 @@ from cdpr_ros.ros.contract import (
 )
 from cdpr_ros.ros.conversions import stamp_to_ns, xyz
 from cdpr_ros.ros.params import Param, ParameterTable
+from cdpr_ros.ros.raw_cdr import (
+    RawCableForces,
+    RawSetpoint,
+    RejectCounter,
+    decode_setpoint,
+    decode_state,
+    encode_cable_forces,
+    split_stamp,
+)
 from cdpr_ros.ros.scheduling import SCHEDULING
 
 PARAMETERS = ParameterTable(
@@ -85,9 +94,17 @@ def controller_name_param(default: str, note: str = "") -> Param:
     return Param("controller_name", default, f"{text} ({note})" if note else text)
 
 
-def setpoint_of(msg: TrajectorySetpoint) -> StampedSetpoint:
+def setpoint_of(msg: TrajectorySetpoint | RawSetpoint) -> StampedSetpoint:
+    if isinstance(msg, RawSetpoint):
+        return StampedSetpoint(msg.stamp_ns, msg.position.copy(), msg.velocity.copy(),
+                               msg.acceleration.copy(), msg.final)
     return StampedSetpoint(stamp_to_ns(msg.header.stamp), xyz(msg.position), xyz(msg.velocity),
                            xyz(msg.acceleration), bool(msg.final))
+
+
+Measured = tuple[int, str, State]
+"""What a controller node takes of a state message: its stamp (ns), frame and the core's
+state."""
 
 
 class ControllerNode(Node):
@@ -97,6 +114,11 @@ class ControllerNode(Node):
     :attr:`values` and calls :meth:`start`; it may override :meth:`start_error`,
     :meth:`change_error` and :meth:`apply_parameters`, and take its state from another topic
     (:meth:`subscribe_state`, :meth:`measure`: the box controller reads ``cdpr/odometry``).
+
+    The loop's own messages take the raw path (:mod:`cdpr_ros.ros.raw_cdr`): the state and the
+    setpoint arrive as CDR bytes and are decoded straight into numbers, and the command goes
+    out as bytes, with no rclpy message objects; malformed bytes are counted by reason
+    (diagnostics ``malformed_inputs``) and dropped.
     """
 
     def __init__(self, node_name: str, parameters: ParameterTable, **kwargs: Any) -> None:
@@ -110,8 +132,8 @@ class ControllerNode(Node):
         self.lockstep = self.values["trigger"] == "state"
         self.controller_name: str = self.values["controller_name"]
         self.dt = 1.0 / self.values["control_rate"]  # control period, s
-        self.state: Any = None  # the newest state message (header: stamp, frame)
-        self.measured: State | None = None  # ... and what the controller reads of it
+        self.state: Measured | None = None  # the newest state: stamp, frame, core state
+        self.malformed = RejectCounter()  # inputs whose bytes were no message, by reason
         self.tracker = SetpointTracker()
         self.pairing = StampPairing()
         self.tick_trigger = TickTrigger(fresh_window(self.dt))
@@ -123,7 +145,7 @@ class ControllerNode(Node):
                                       reliability=SETPOINT_QOS.reliability,
                                       durability=SETPOINT_QOS.durability)
         self.setpoint_sub = self.create_subscription(TrajectorySetpoint, SETPOINT_TOPIC,
-                                                     self._on_setpoint, setpoint_qos)
+                                                     self._on_setpoint, setpoint_qos, raw=True)
         self.timer: Timer | None = None
         self.loop = LoopStats(self.dt, DIAGNOSTICS_WINDOW, count_missed=not self.lockstep)
         self._state_at: float | None = None  # monotonic s of the last state
@@ -164,13 +186,15 @@ class ControllerNode(Node):
         return {}
 
     def subscribe_state(self) -> Subscription:
-        """The subscription the loop's state comes from: ``cdpr/state``."""
+        """The subscription the loop's state comes from: ``cdpr/state``, raw."""
         return self.create_subscription(EndEffectorState, STATE_TOPIC, self._on_state,
-                                        STATE_QOS)
+                                        STATE_QOS, raw=True)
 
-    def measure(self, msg: Any) -> State:
-        """What the controller reads of a state message (position and velocity)."""
-        return State(xyz(msg.position), xyz(msg.velocity))
+    def measure(self, msg: Any) -> Measured:
+        """Stamp, frame and what the controller reads of a state (position and velocity)
+        (raises :class:`~cdpr_ros.ros.raw_cdr.RawMessageError` for malformed bytes)."""
+        raw = decode_state(msg)
+        return raw.stamp_ns, raw.frame_id, State(raw.position.copy(), raw.velocity.copy())
 
     # ------------------------------------------------------------------- parameters
     def _apply(self, changes: dict[str, Any]) -> None:
@@ -188,23 +212,31 @@ class ControllerNode(Node):
 
     # ------------------------------------------------------------------------ inputs
     def _on_state(self, msg: Any) -> None:
-        measured = self.measure(msg)
+        measured = self.malformed.decode(self.measure, msg)
+        if measured is None:
+            self._warn_malformed("state")
+            return
+        core = measured[2]
         if not all(np.all(np.isfinite(x)) for x in (
-                measured.position, measured.velocity, measured.orientation,
-                measured.angular_velocity) if x is not None):
+                core.position, core.velocity, core.orientation, core.angular_velocity)
+                if x is not None):
             self.get_logger().warning("ignoring a state with non-finite values",
                                       throttle_duration_sec=1.0)
             return
-        self.state, self.measured = msg, measured
+        self.state = measured
         self._state_at = time.monotonic()
-        self.tracker.observe(measured.position)
+        self.tracker.observe(core.position)
         if self.lockstep:
             self._try_lockstep()
         elif self.tick_trigger.state(self._state_at):
             self._compute_and_publish()
 
-    def _on_setpoint(self, msg: TrajectorySetpoint) -> None:
-        setpoint = setpoint_of(msg)
+    def _on_setpoint(self, data: bytes) -> None:
+        raw = self.malformed.decode(decode_setpoint, data)
+        if raw is None:
+            self._warn_malformed("setpoint")
+            return
+        setpoint = setpoint_of(raw)
         if not setpoint.finite:
             self.get_logger().warning("ignoring a setpoint with non-finite values",
                                       throttle_duration_sec=1.0)
@@ -215,7 +247,7 @@ class ControllerNode(Node):
             self._try_lockstep()
 
     def _try_lockstep(self) -> None:
-        stamp = None if self.state is None else stamp_to_ns(self.state.header.stamp)
+        stamp = None if self.state is None else self.state[0]
         setpoint = self.pairing.pair(stamp)
         if setpoint is not None:
             self.tracker.receive(setpoint)
@@ -232,15 +264,18 @@ class ControllerNode(Node):
         self.loop.record(start, time.perf_counter() - began)
 
     def _publish_command(self) -> None:
-        state = self.state
-        assert state is not None and self.measured is not None
-        setpoint = self.tracker.current(stamp_to_ns(state.header.stamp))
-        tensions = self.controller.compute(self.measured, setpoint, self.dt)
-        msg = CableForces(controller=self.controller_name)
-        msg.header.stamp = state.header.stamp
-        msg.header.frame_id = state.header.frame_id
-        msg.tensions = [float(t) for t in tensions]
-        self.pub.publish(msg)
+        assert self.state is not None
+        stamp, frame_id, state = self.state
+        setpoint = self.tracker.current(stamp)
+        tensions = self.controller.compute(state, setpoint, self.dt)
+        self.pub.publish(encode_cable_forces(RawCableForces(
+            *split_stamp(stamp), frame_id, np.asarray(tensions, dtype=np.float64),
+            self.controller_name)))
+
+    def _warn_malformed(self, what: str) -> None:
+        last = self.malformed.last
+        self.get_logger().warning(f"ignoring a malformed {what}: {last}",
+                                  throttle_duration_sec=1.0)
 
     # ------------------------------------------------------------------ diagnostics
     def publish_diagnostics(self) -> None:
@@ -276,6 +311,7 @@ class ControllerNode(Node):
             # (it then holds where the robot was), whatever other nodes already see
             "state_publishers": self.count_publishers(self.state_sub.topic_name),
             "setpoint_publishers": self.count_publishers(self.setpoint_sub.topic_name),
+            "malformed_inputs": sum(self.malformed.values()),
             **self.diagnostic_values(),
         }
         status = DiagnosticStatus(level=bytes([int(level)]), name=f"cdpr/{self.get_name()}",

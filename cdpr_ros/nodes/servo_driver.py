@@ -26,7 +26,6 @@ from typing import Any
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from cdpr_msgs.msg import CableForces
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.timer import Timer
 from sensor_msgs.msg import JointState
@@ -38,8 +37,9 @@ from cdpr_ros.hardware.servo import ServoBus, ServoBusError
 from cdpr_ros.model.robot import load_robot
 from cdpr_ros.ros import robot_boundary
 from cdpr_ros.ros.contract import CABLE_STATES_QOS, CABLE_STATES_TOPIC
-from cdpr_ros.ros.conversions import ns_to_stamp, stamp_to_ns
+from cdpr_ros.ros.conversions import ns_to_stamp
 from cdpr_ros.ros.params import Param, ParameterTable, finite_vector, period_of
+from cdpr_ros.ros.raw_cdr import RawCableForces
 from cdpr_ros.ros.robot_boundary import RobotBoundary
 from cdpr_ros.ros.runner import run_node
 from cdpr_ros.ros.scheduling import SCHEDULING
@@ -260,7 +260,7 @@ class ServoDriverNode(LifecycleNode):
         self._release()
 
     # ------------------------------------------------------------------------ loop
-    def _on_accepted(self, tensions: np.ndarray, msg: CableForces, now_ns: int) -> None:
+    def _on_accepted(self, tensions: np.ndarray, msg: RawCableForces, now_ns: int) -> None:
         if not self.active or self.drive is None:
             self.counts["inactive_commands"] += 1
             return
@@ -275,7 +275,7 @@ class ServoDriverNode(LifecycleNode):
             return
         self.write_stats.record(start, time.perf_counter() - t0)
         self.round_trip_stats.record(start, 1e-9 * (self.get_clock().now().nanoseconds
-                                                    - stamp_to_ns(msg.header.stamp)))
+                                                    - msg.stamp_ns))
         if self.last is not None:
             assert self.boundary is not None
             self.boundary.guard(self.last.position)

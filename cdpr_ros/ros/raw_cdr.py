@@ -264,6 +264,12 @@ def _encode(type_name: str, write: Callable[[V, _Order], bytearray], value: V,
 
 # ---- the four messages ----
 
+def split_stamp(stamp_ns: int) -> tuple[int, int]:
+    """(sec, nanosec) of a ROS time in ns, as ``builtin_interfaces/Time`` holds it."""
+    sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
+    return sec, nanosec
+
+
 @dataclass(frozen=True, slots=True, eq=False)
 class RawState:
     """``cdpr_msgs/msg/EndEffectorState``."""

@@ -34,9 +34,9 @@ from std_srvs.srv import Trigger
 
 from cdpr_ros.model.robot import RobotDescription
 from cdpr_ros.ros.contract import COMMAND_QOS, COMMAND_TOPIC, ESTOP_QOS, ESTOP_TOPIC
-from cdpr_ros.ros.conversions import stamp_to_ns
 from cdpr_ros.ros.message_info import with_message_info
 from cdpr_ros.ros.params import Param, ParameterTable
+from cdpr_ros.ros.raw_cdr import RawCableForces, RawMessageError, decode_cable_forces
 from cdpr_ros.safety.acceptance import AcceptanceConfig, CommandAcceptance
 from cdpr_ros.safety.command_period import (
     AUTO_TIMEOUT_PERIODS,
@@ -119,7 +119,7 @@ class Brakes(Protocol):
     def brake(self, at: np.ndarray | None = None) -> None: ...
 
 
-Accepted = Callable[[np.ndarray, CableForces, int], None]
+Accepted = Callable[[np.ndarray, RawCableForces, int], None]
 """What the robot does with a command that passed: (tensions N, the message, receive time ns)."""
 
 
@@ -166,8 +166,10 @@ class RobotBoundary:
         self._last_diag = -1e9
         self.diag_pub = node.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.sequence = CommandSequence()  # commands missing / repeated on the way here
+        # raw: the command's bytes decoded here (cdpr_ros.ros.raw_cdr), no message object
         self.command_sub = node.create_subscription(
-            CableForces, COMMAND_TOPIC, with_message_info(self._on_command), COMMAND_READER_QOS)
+            CableForces, COMMAND_TOPIC, with_message_info(self._on_command), COMMAND_READER_QOS,
+            raw=True)
         self.estop_sub = node.create_subscription(Bool, ESTOP_TOPIC, self._on_estop_topic,
                                                   ESTOP_QOS)
         self.services = [node.create_service(Trigger, "~/estop", self._on_estop_service),
@@ -232,16 +234,26 @@ class RobotBoundary:
                 f"(watchdog {self.safety.watchdog.timeout} s until then)")
 
     # ----------------------------------------------------------------------- commands
-    def _on_command(self, msg: CableForces, info: dict[str, int]) -> None:
+    def _on_command(self, data: bytes, info: dict[str, int]) -> None:
         """Cheap for a rejected command: no allocation beyond the checks, throttled logging.
         ``before_command`` runs first: the robot's state loop, if it is due, so a flood of
         commands queued ahead of its timer cannot starve it. Every command, valid or not, is
-        counted by its publisher's sequence number (``info``: the rmw message info)."""
+        counted by its publisher's sequence number (``info``: the rmw message info); bytes that
+        are no CableForces are rejected as ``malformed`` (the reason logged)."""
         self.sequence.observe(info["publication_sequence_number"], info["source_timestamp"],
                               self._command_publishers)
         if self.before_command is not None:
             self.before_command()
-        now, stamp = self.node.get_clock().now().nanoseconds, stamp_to_ns(msg.header.stamp)
+        try:
+            msg = decode_cable_forces(data)
+        except RawMessageError as exc:
+            why = str(exc)
+            self.safety.on_malformed()
+            self.report_events()
+            self.throttled(lambda: f"rejected a malformed command: {why} "
+                           f"({self.safety.acceptance.counts.rejected_total} rejected in all)")
+            return
+        now, stamp = self.node.get_clock().now().nanoseconds, msg.stamp_ns
         tensions = self.safety.on_command(msg.tensions, stamp, now, time.monotonic(),
                                           self.expected_stamp())
         if self.safety.last_reason is None:  # valid (applied or held): its stamp counts

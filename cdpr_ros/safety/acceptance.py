@@ -32,6 +32,7 @@ class Reason(enum.Enum):
     FUTURE = "future"
     OLDER = "older_than_last"
     WRONG_STAMP = "wrong_stamp"  # lockstep: not the stamp of the current step
+    MALFORMED = "malformed"  # bytes that are no CableForces (cdpr_ros.ros.raw_cdr)
 
 
 @dataclass
@@ -91,7 +92,11 @@ class CommandAcceptance:
         self.counts.rejected[reason] += 1
         return Verdict(None, reason)
 
-    def check(self, tensions: Sequence[float], stamp_ns: int, now_ns: int,
+    def malformed(self) -> Verdict:
+        """Count a command whose bytes could not be read at all."""
+        return self._reject(Reason.MALFORMED)
+
+    def check(self, tensions: Sequence[float] | np.ndarray, stamp_ns: int, now_ns: int,
               expected_ns: int | None = None) -> Verdict:
         """Decide on ``tensions`` stamped ``stamp_ns``, received at ``now_ns``.
 

@@ -50,8 +50,8 @@ class SafetySupervisor:
                        f"{self.watchdog.resume_after} consecutive fresh ones)")
         return out
 
-    def on_command(self, tensions: Sequence[float], stamp_ns: int, now_ns: int, mono: float,
-                   expected_ns: int | None = None) -> np.ndarray | None:
+    def on_command(self, tensions: Sequence[float] | np.ndarray, stamp_ns: int, now_ns: int,
+                   mono: float, expected_ns: int | None = None) -> np.ndarray | None:
         """The tensions to apply (None: rejected, or held); ``mono`` is the watchdog's clock."""
         verdict = self.acceptance.check(tensions, stamp_ns, now_ns, expected_ns)
         self.last_reason = verdict.reason
@@ -63,6 +63,10 @@ class SafetySupervisor:
         if self.holding:
             return None
         return verdict.tensions
+
+    def on_malformed(self) -> None:
+        """A command whose bytes were not a command: rejected (counted), nothing changes."""
+        self.last_reason = self.acceptance.malformed().reason
 
     def tick(self, mono: float) -> bool:
         """Check the watchdog at ``mono``; True if it tripped now (the caller holds)."""
