@@ -32,7 +32,8 @@ REPO = Path(__file__).resolve().parents[1]
 VENV = Path(sys.prefix)
 PY_SITE = f'lib/python{sys.version_info.major}.{sys.version_info.minor}/site-packages'
 CONSOLE_SCRIPTS = [
-    'sim_node', 'pid_controller', 'model_based_controller', 'policy_controller',
+    'sim_node', 'pid_controller', 'model_based_controller', 'box_model_based_controller',
+    'policy_controller',
     'trajectory_publisher',
     'command_arbiter', 'bag_recorder', 'bag_player', 'state_estimator', 'servo_driver',
     'foxglove_bridge', 'cdpr-eval', 'cdpr-train', 'cdpr-bag', 'compose',
@@ -132,6 +133,7 @@ NODE_ARGS = {  # executable -> extra --ros-args; the rest is each node's default
     'sim_node': ['-p', 'state_rate:=50.0'],
     'pid_controller': [],  # tuned gains from share/cdpr_ros/config
     'model_based_controller': [],  # its tuned gains from there too
+    'box_model_based_controller': [],  # waits for cdpr/odometry
     'policy_controller': [],  # the default policy from share/cdpr_ros/policies
     'trajectory_publisher': [],
     'command_arbiter': [],

@@ -271,47 +271,43 @@ def split_stamp(stamp_ns: int) -> tuple[int, int]:
 
 
 @dataclass(frozen=True, slots=True, eq=False)
-class RawState:
-    """``cdpr_msgs/msg/EndEffectorState``."""
+class _Stamped:
+    """The header each loop message starts with: the stamp (sec, nanosec) and ``frame_id``."""
 
-    TYPE: ClassVar[str] = STATE_TYPE
     sec: int
     nanosec: int
     frame_id: str
+
+    @property
+    def stamp_ns(self) -> int:
+        return self.sec * 1_000_000_000 + self.nanosec
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class RawState(_Stamped):
+    """``cdpr_msgs/msg/EndEffectorState``."""
+
+    TYPE: ClassVar[str] = STATE_TYPE
     position: np.ndarray  # (3,)
     velocity: np.ndarray  # (3,)
     cable_lengths: np.ndarray
     tensions: np.ndarray
 
-    @property
-    def stamp_ns(self) -> int:
-        return self.sec * 1_000_000_000 + self.nanosec
-
 
 @dataclass(frozen=True, slots=True, eq=False)
-class RawCableForces:
+class RawCableForces(_Stamped):
     """``cdpr_msgs/msg/CableForces``."""
 
     TYPE: ClassVar[str] = CABLE_FORCES_TYPE
-    sec: int
-    nanosec: int
-    frame_id: str
     tensions: np.ndarray
     controller: str
 
-    @property
-    def stamp_ns(self) -> int:
-        return self.sec * 1_000_000_000 + self.nanosec
-
 
 @dataclass(frozen=True, slots=True, eq=False)
-class RawSetpoint:
+class RawSetpoint(_Stamped):
     """``cdpr_msgs/msg/TrajectorySetpoint``."""
 
     TYPE: ClassVar[str] = SETPOINT_TYPE
-    sec: int
-    nanosec: int
-    frame_id: str
     position: np.ndarray  # (3,)
     velocity: np.ndarray  # (3,)
     acceleration: np.ndarray  # (3,)
@@ -320,27 +316,16 @@ class RawSetpoint:
     segment: int
     final: bool
 
-    @property
-    def stamp_ns(self) -> int:
-        return self.sec * 1_000_000_000 + self.nanosec
-
 
 @dataclass(frozen=True, slots=True, eq=False)
-class RawJointState:
+class RawJointState(_Stamped):
     """``sensor_msgs/msg/JointState``."""
 
     TYPE: ClassVar[str] = JOINT_STATE_TYPE
-    sec: int
-    nanosec: int
-    frame_id: str
     name: tuple[str, ...]
     position: np.ndarray
     velocity: np.ndarray
     effort: np.ndarray
-
-    @property
-    def stamp_ns(self) -> int:
-        return self.sec * 1_000_000_000 + self.nanosec
 
 
 def decode_state(data: Data) -> RawState:
