@@ -12,6 +12,7 @@ from builtin_interfaces.msg import Time
 from cdpr_msgs.msg import EndEffectorState
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 
 from cdpr_ros.model.kinematics import cable_lengths, jacobian
@@ -80,6 +81,8 @@ def test_estimates_keep_the_stamp_and_bad_samples_are_counted(graph, client):
         if k not in bad:
             good[stamp_to_ns(msg.header.stamp)] = k
         pub.publish(msg)
+        if k == 50:  # bytes that are no JointState (the estimator reads the raw bytes)
+            pub.publish(serialize_message(msg)[:20])
         time.sleep(0.004)
     wait_until(lambda: len(states) >= len(good), 10, f"{len(good)} states", graph)
     time.sleep(0.3)
@@ -97,15 +100,15 @@ def test_estimates_keep_the_stamp_and_bad_samples_are_counted(graph, client):
 
     def counted() -> bool:
         _, _, values = status_of(diags)
-        return values.get("rejected") == "4"
+        return values.get("rejected") == "5"
 
-    wait_until(counted, 5, "4 rejected samples on /diagnostics", graph)
+    wait_until(counted, 5, "5 rejected samples on /diagnostics", graph)
     level, message, values = status_of(diags)
     assert level == DiagnosticStatus.WARN[0], message
-    assert "4 samples rejected" in message
+    assert "5 samples rejected" in message
     assert (values["rejected_wrong_length"], values["rejected_invalid_length"],
-            values["rejected_names"]) == ("1", "2", "1")
-    assert values["estimates"] == str(len(good)) and values["samples"] == "100"
+            values["rejected_names"], values["rejected_malformed"]) == ("1", "2", "1", "1")
+    assert values["estimates"] == str(len(good)) and values["samples"] == "101"
     assert float(values["solve_time_p99_us"]) > 0
     graph.check_running()
 

@@ -25,7 +25,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from builtin_interfaces.msg import Time
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.timer import Timer
 from sensor_msgs.msg import JointState
@@ -37,9 +36,8 @@ from cdpr_ros.hardware.servo import ServoBus, ServoBusError
 from cdpr_ros.model.robot import load_robot
 from cdpr_ros.ros import robot_boundary
 from cdpr_ros.ros.contract import CABLE_STATES_QOS, CABLE_STATES_TOPIC
-from cdpr_ros.ros.conversions import ns_to_stamp
 from cdpr_ros.ros.params import Param, ParameterTable, finite_vector, period_of
-from cdpr_ros.ros.raw_cdr import RawCableForces
+from cdpr_ros.ros.raw_cdr import RawCableForces, RawJointState, encode_joint_state, split_stamp
 from cdpr_ros.ros.robot_boundary import RobotBoundary
 from cdpr_ros.ros.runner import run_node
 from cdpr_ros.ros.scheduling import SCHEDULING
@@ -315,13 +313,11 @@ class ServoDriverNode(LifecycleNode):
         boundary.diagnostics_due()
 
     def _publish(self, sample: CableSample) -> None:
-        msg = JointState(name=self.names)
         lag_ns = time.monotonic_ns() - sample.stamp_ns  # the sampling time on the ROS clock
-        msg.header.stamp = ns_to_stamp(self.get_clock().now().nanoseconds - lag_ns, Time)
-        msg.position = sample.lengths.tolist()
-        msg.velocity = sample.rates.tolist()
-        msg.effort = sample.tensions.tolist()
-        self.cable_pub.publish(msg)
+        # raw: the sample's CDR bytes written here (cdpr_ros.ros.raw_cdr), no message object
+        self.cable_pub.publish(encode_joint_state(RawJointState(
+            *split_stamp(self.get_clock().now().nanoseconds - lag_ns), "", tuple(self.names),
+            sample.lengths, sample.rates, sample.tensions)))
 
     def _diagnostic_values(self) -> dict[str, Any]:
         now = time.monotonic()

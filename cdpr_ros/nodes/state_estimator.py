@@ -39,8 +39,13 @@ from cdpr_ros.estimation.state_estimator import (
 )
 from cdpr_ros.model.robot import load_robot
 from cdpr_ros.ros.contract import CABLE_STATES_QOS, CABLE_STATES_TOPIC, STATE_QOS, STATE_TOPIC
-from cdpr_ros.ros.conversions import stamp_to_ns
 from cdpr_ros.ros.params import Param, ParameterTable
+from cdpr_ros.ros.raw_cdr import (
+    RawMessageError,
+    RawState,
+    decode_joint_state,
+    encode_state,
+)
 from cdpr_ros.ros.runner import run_node
 from cdpr_ros.ros.scheduling import SCHEDULING
 from cdpr_ros.safety.status import Level, RecentWindow
@@ -74,7 +79,7 @@ PARAMETERS = ParameterTable(
           unit="s", low=0.1, high=60.0),
 ) + SCHEDULING
 DIAGNOSTIC_NAME = "cdpr/state_estimator"
-REASONS = ("names", *REJECT_REASONS)
+REASONS = ("malformed", "names", *REJECT_REASONS)
 SOLVE_TIMES = 1000  # the solve time p99 is over this many last samples
 
 
@@ -103,8 +108,9 @@ class StateEstimatorNode(Node):
         self._last_report = (time.monotonic(), 0)
         self.state_pub = self.create_publisher(EndEffectorState, STATE_TOPIC, STATE_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        # raw: each sample's bytes read and each state's written here (cdpr_ros.ros.raw_cdr)
         self.create_subscription(JointState, CABLE_STATES_TOPIC, self._on_sample,
-                                 CABLE_STATES_QOS)
+                                 CABLE_STATES_QOS, raw=True)
         self.create_timer(1.0, self._publish_diagnostics,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
         PARAMETERS.bind(self, validate=self._validate, apply=self._apply)
@@ -115,8 +121,13 @@ class StateEstimatorNode(Node):
         self.rejected[reason] += 1
         self.get_logger().warn(f"sample rejected ({reason}): {text}", throttle_duration_sec=5.0)
 
-    def _on_sample(self, msg: JointState) -> None:
+    def _on_sample(self, data: bytes) -> None:
         self.samples += 1
+        try:
+            msg = decode_joint_state(data)
+        except RawMessageError as exc:
+            self._reject("malformed", str(exc))
+            return
         n = len(self.names)
         if msg.name and list(msg.name) != self.names:
             self._reject("names", f"expected names {self.names} (or none), got {list(msg.name)}")
@@ -124,11 +135,9 @@ class StateEstimatorNode(Node):
         if len(msg.effort) not in (0, n):
             self._reject("wrong_length", f"expected {n} tensions, got {len(msg.effort)}")
             return
-        stamp_ns = stamp_to_ns(msg.header.stamp)
         start = time.perf_counter()
         try:
-            est = self.estimator.update(stamp_ns, np.asarray(msg.position, dtype=np.float64),
-                                        np.asarray(msg.velocity, dtype=np.float64))
+            est = self.estimator.update(msg.stamp_ns, msg.position, msg.velocity)
         except SampleError as exc:
             self._reject(exc.reason, str(exc))
             return
@@ -136,15 +145,9 @@ class StateEstimatorNode(Node):
         self.estimates += 1
         self.residual = est.residual_rms
         self.residual_max = max(self.residual_max, est.residual_rms)
-        out = EndEffectorState()
-        out.header.stamp = msg.header.stamp
-        out.header.frame_id = self.frame_id
-        p, v = est.position, est.velocity
-        out.position.x, out.position.y, out.position.z = float(p[0]), float(p[1]), float(p[2])
-        out.velocity.x, out.velocity.y, out.velocity.z = float(v[0]), float(v[1]), float(v[2])
-        out.cable_lengths = msg.position
-        out.tensions = msg.effort
-        self.state_pub.publish(out)
+        self.state_pub.publish(encode_state(RawState(
+            msg.sec, msg.nanosec, self.frame_id, np.asarray(est.position, dtype=np.float64),
+            np.asarray(est.velocity, dtype=np.float64), msg.position, msg.effort)))
 
     def health(self, now: float) -> tuple[Level, str, dict[str, Any]]:
         """The level, its message and the values of the report at ``now`` (monotonic s)."""
