@@ -55,7 +55,6 @@ from cdpr_ros.ros.contract import (
     STATE_QOS,
     STATE_TOPIC,
 )
-from cdpr_ros.ros.conversions import stamp_to_ns, xyz
 from cdpr_ros.ros.params import Param, ParameterTable
 from cdpr_ros.ros.raw_cdr import (
     RawCableForces,
@@ -94,12 +93,9 @@ def controller_name_param(default: str, note: str = "") -> Param:
     return Param("controller_name", default, f"{text} ({note})" if note else text)
 
 
-def setpoint_of(msg: TrajectorySetpoint | RawSetpoint) -> StampedSetpoint:
-    if isinstance(msg, RawSetpoint):
-        return StampedSetpoint(msg.stamp_ns, msg.position.copy(), msg.velocity.copy(),
-                               msg.acceleration.copy(), msg.final)
-    return StampedSetpoint(stamp_to_ns(msg.header.stamp), xyz(msg.position), xyz(msg.velocity),
-                           xyz(msg.acceleration), bool(msg.final))
+def setpoint_of(msg: RawSetpoint) -> StampedSetpoint:
+    return StampedSetpoint(msg.stamp_ns, msg.position.copy(), msg.velocity.copy(),
+                           msg.acceleration.copy(), msg.final)
 
 
 Measured = tuple[int, str, State]
